@@ -136,7 +136,7 @@ def test_that_state_names_the_internal_model():
 def test_that_the_config_loads_from_toml_and_refuses_bad_values():
     cfg = build(SHCConfig, {"omegas_rad_s": [0.5, 1.5], "k_c_max_per_s2": 4.0}, source="f.toml")
     assert cfg.omegas_rad_s == (0.5, 1.5)
-    assert cfg.gains() == (1.0, (1.5, 4.0))  # k_I = min(2, 2·0.5), k_c = min(4, 3·Ω)
+    assert cfg.gains() == (1.0, (2.0, 4.0))  # k_I = min(2, 2·0.5), k_c = min(4, 4·Ω)
     for table, key in [({"omegas_rad_s": [0.0]}, "omegas_rad_s[0]"),
                        ({"omegas_rad_s": [1.0, 1.0]}, ""),
                        ({"k_v_model_per_s": -1.0}, "k_v_model_per_s"),
