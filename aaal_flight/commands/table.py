@@ -40,9 +40,7 @@ def run(args: argparse.Namespace) -> int:
     pool = cf.ProcessPoolExecutor(jobs) if jobs > 1 else None
     try:
         for row, target in zip(spec.rows, spec.targets_max_omega_rad_s, strict=True):
-            table = apply_overrides(base, [f'controller.estimator.kind="{row.estimator}"',
-                                           f'controller.compensator.kind="{row.compensator}"',
-                                           *row.overrides])
+            table = apply_overrides(base, list(row.settings()))
             scn = scenario_from_table(table, source=path)  # refuse bad input before running
             w_phys = omega_phys_rad_s(scn.follower.g_m_s2, scn.follower.tilt_max_deg,
                                       scn.carrier.radius_m)

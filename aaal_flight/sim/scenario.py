@@ -139,21 +139,35 @@ def _shc_frequency_field() -> str | None:
     return None
 
 
-def with_known_carrier_frequency(cfg: ScenarioConfig, table: dict[str, Any]) -> ScenarioConfig:
-    """SHC is given the carrier's ω (as in the thesis, §3.3) unless the scenario fixes it.
+def known_carrier_frequencies(carrier: Any) -> tuple[float, ...]:
+    """The harmonics of the pad's acceleration (rad/s) for a periodic carrier, else ().
 
-    Applies only to a circle: its pad acceleration is one harmonic at ``carrier.omega_rad_s``.
+    A circle and a vertical heave move at ``omega_rad_s``; the figure-eight (lemniscate of
+    Gerono, x = r sin φ, y = (r/2) sin 2φ) at ``omega_rad_s`` along x and twice it along y.
     """
+    w = float(carrier.omega_rad_s)
+    if w <= 0.0:
+        return ()
+    if carrier.kind in ("circle", "vertical"):
+        return (w,)
+    if carrier.kind == "figure_eight":
+        return (w, 2.0 * w)
+    return ()
+
+
+def with_known_carrier_frequency(cfg: ScenarioConfig, table: dict[str, Any]) -> ScenarioConfig:
+    """SHC is given the carrier's frequencies (as in the thesis, §3.3, where it knows ω) unless
+    the scenario fixes them (:func:`known_carrier_frequencies`)."""
     name = _shc_frequency_field()
-    if cfg.carrier.kind != "circle" or name is None or cfg.carrier.omega_rad_s <= 0.0:
+    known = known_carrier_frequencies(cfg.carrier)
+    if not known or name is None:
         return cfg
     shc_table = (table.get("controller", {}).get("compensator", {}).get("shc", {}))
     if name in shc_table:
         return cfg
     shc = cfg.controller.compensator.shc
     current = getattr(shc, name)
-    value: Any = ((cfg.carrier.omega_rad_s,) if isinstance(current, tuple)
-                  else cfg.carrier.omega_rad_s)
+    value: Any = known if isinstance(current, tuple) else known[0]
     shc = dataclasses.replace(shc, **{name: value})
     comp = dataclasses.replace(cfg.controller.compensator, shc=shc)
     ctl = dataclasses.replace(cfg.controller, compensator=comp)

@@ -30,11 +30,19 @@ class TableRow:
         base = f"{self.estimator.upper()}+{self.compensator.upper()}"
         return f"{base} ({self.variant})" if self.variant else base
 
+    def settings(self) -> tuple[str, ...]:
+        """The scenario overrides that make this row: its two kinds, then its own keys."""
+        return (f'controller.estimator.kind="{self.estimator}"',
+                f'controller.compensator.kind="{self.compensator}"', *self.overrides)
 
-# Camera-aware acquisition (docs/control.md §9): watch, view limit, heading on the wide image
-# axis, fast ω start of the harmonic model, a converged estimate may carry 0.8 s.
+
+# Camera-aware acquisition (docs/control.md §9): watch, view limit (in synchronization too),
+# heading on the wide image axis, fast ω start of the harmonic model, its feed-forward led by
+# half the attitude time constant, a converged estimate may carry 0.8 s.
 ACQUISITION = ("controller.acquisition.enabled=true", "controller.acquisition.yaw_align=true",
+               "controller.acquisition.view_limit_in_sync=true",
                "controller.estimator.harmonic.omega_fast_start=true",
+               "controller.estimator.harmonic.lead_s=0.05",
                "controller.logic.max_meas_age_s=0.8")
 
 

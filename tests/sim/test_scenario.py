@@ -60,3 +60,10 @@ def test_that_shc_is_given_the_circle_frequency_unless_fixed(tmp_path):
                           ["carrier.omega_rad_s=2.2",
                            "controller.compensator.shc.omegas_rad_s=[1.0]"])
     assert fixed.controller.compensator.shc.omegas_rad_s == (1.0,)
+
+
+def test_that_shc_is_given_both_harmonics_of_the_figure_eight_and_the_heave_frequency():
+    eight = load_scenario(SCENARIOS / "figure_eight_camera.toml", ["carrier.omega_rad_s=0.9"])
+    assert eight.controller.compensator.shc.omegas_rad_s == (0.9, 1.8)  # x at ω, y at 2ω
+    heave = load_scenario(SCENARIOS / "vertical_heave.toml")
+    assert heave.controller.compensator.shc.omegas_rad_s == (heave.carrier.omega_rad_s,)
