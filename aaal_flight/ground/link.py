@@ -27,6 +27,7 @@ from typing import Any
 import aiomqtt
 
 from aaal_flight.ground.config import GroundLinkConfig
+from aaal_flight.ground.reconnect import Backoff
 from aaal_flight.ground.schema import (
     AckStatus,
     Reason,
@@ -154,13 +155,13 @@ class GroundLink:
     async def run(self) -> None:
         """Connect, serve, reconnect with backoff; returns only when cancelled."""
         password = self.cfg.password()  # a missing password file is a config error: raise
-        backoff = self.cfg.reconnect_min_s
+        backoff = Backoff(self.cfg.reconnect_min_s, self.cfg.reconnect_max_s, self._rng)
         while True:
             try:
                 async with self._client(password) as client:
                     self.stats.connected = True
                     self.stats.connects += 1
-                    backoff = self.cfg.reconnect_min_s
+                    backoff.reset()
                     log.info("ground link connected to %s:%d", self.cfg.host, self.cfg.port)
                     await client.subscribe(self.cfg.topic("cmd"), qos=1)
                     await client.publish(self.cfg.topic("status"),
@@ -171,14 +172,13 @@ class GroundLink:
                 self.stats.last_error = str(exc)[:200]
                 if not self.stats.connected:
                     self.stats.connect_failures += 1
-                log.warning("ground link down (%s); retrying in ~%.1f s", exc, backoff)
+                log.warning("ground link down (%s); retrying in ~%.1f s", exc, backoff.step_s)
             except Exception as exc:  # a bug here must not end the link for the whole flight
                 self.stats.last_error = f"{type(exc).__name__}: {exc}"[:200]
                 log.exception("ground link failed; restarting it")
             finally:
                 self.stats.connected = False
-            await asyncio.sleep(backoff * (0.5 + 0.5 * self._rng.random()))
-            backoff = min(2.0 * backoff, self.cfg.reconnect_max_s)
+            await asyncio.sleep(backoff.delay())
 
     def _client(self, password: str | None) -> aiomqtt.Client:
         cfg = self.cfg
