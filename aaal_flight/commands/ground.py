@@ -18,7 +18,12 @@ def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[ty
         description="Operator console of the ground link. Shows the vehicle's telemetry, "
                     "events and acks; type start, hold, abort, land, disarm, kill (then "
                     "'confirm TOKEN'), help, quit. Reads commands from stdin, so it can be "
-                    "scripted: echo hold | aaal ground ...")
+                    "scripted: echo hold | aaal ground ... If the broker is not up yet or "
+                    "drops the connection, the console keeps retrying (backoff "
+                    "reconnect_min_s..reconnect_max_s of [ground]) and says so; stdin is "
+                    "read from the first connection on, and a command typed while the link "
+                    "is down is reported NOT SENT, never sent late. A broker that refuses "
+                    "the credentials ends it with exit code 1.")
     p.add_argument("--config", help="TOML file with a [ground] table (or a bare one)")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="override a [ground] key, e.g. --set port=18830")
@@ -67,6 +72,7 @@ def run(args: argparse.Namespace) -> int:
     import aiomqtt
 
     from aaal_flight.ground.console import ConsoleCore, run_console, stdin_lines
+    from aaal_flight.ground.reconnect import refused_for_good
 
     cfg = config_from_args(args)
     first = args.seq_start if args.seq_start else int(time.time() * 1000)
@@ -78,5 +84,9 @@ def run(args: argparse.Namespace) -> int:
     try:
         return asyncio.run(run_console(cfg, core, stdin_lines(), out, linger_s=args.linger_s))
     except aiomqtt.MqttError as exc:
-        print(f"aaal ground: broker {cfg.host}:{cfg.port}: {exc}", file=sys.stderr)
+        # run_console retries everything else, so this is the broker refusing us for good.
+        where = "--password-file" + (f" or ${cfg.password_env}" if cfg.password_env else "")
+        hint = f" (check --user {cfg.username!r} and {where})" if refused_for_good(exc) else ""
+        print(f"aaal ground: broker {cfg.host}:{cfg.port} refused the connection: {exc}{hint}",
+              file=sys.stderr)
         return 1

@@ -2,7 +2,8 @@
 
 :class:`ConsoleCore` is pure (typed line → command payloads; received payload → display
 lines) so it is tested without a terminal or a broker; :func:`run_console` joins it to MQTT
-with any async source of lines and any sink of output lines.
+with any async source of lines and any sink of output lines, and reconnects when the broker
+goes away (an operator who needs ``abort`` must not find the console dead after a blip).
 """
 
 from __future__ import annotations
@@ -10,6 +11,7 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import json
+import random
 from collections.abc import AsyncIterator, Callable
 from dataclasses import dataclass, field
 from typing import Any
@@ -17,6 +19,7 @@ from typing import Any
 import aiomqtt
 
 from aaal_flight.ground.config import GroundLinkConfig
+from aaal_flight.ground.reconnect import Backoff, refused_for_good
 from aaal_flight.ground.schema import SCHEMA_VERSION, CommandKind, command_payload, encode
 
 ALIASES: dict[str, CommandKind] = {
@@ -56,8 +59,13 @@ class ConsoleCore:
         self.seq += 1
         return self.seq
 
-    def handle_line(self, line: str) -> tuple[list[dict[str, Any]], list[str]]:
-        """One typed line → (command payloads to publish, lines to show)."""
+    def handle_line(self, line: str, *, link_up: bool = True
+                    ) -> tuple[list[dict[str, Any]], list[str]]:
+        """One typed line → (command payloads to publish, lines to show).
+
+        With ``link_up`` false a command is refused here, without spending a sequence number
+        (see :func:`run_console` for why it is not queued); help and quit still work.
+        """
         words = line.strip().split()
         if not words:
             return [], []
@@ -70,12 +78,20 @@ class ConsoleCore:
         if word == "confirm":
             if len(words) != 2:
                 return [], ["usage: confirm TOKEN (the token printed with the kill request)"]
+            if not link_up:
+                return [], [self._not_sent("kill confirm")]
             return [command_payload(self._next_seq(), CommandKind.KILL, words[1])], \
                 [f"> kill confirm (seq {self.seq})"]
         kind = ALIASES.get(word)
         if kind is None or len(words) != 1:
             return [], [f"unknown command {line.strip()!r}; {HELP}"]
+        if not link_up:
+            return [], [self._not_sent(str(kind))]
         return [command_payload(self._next_seq(), kind)], [f"> {kind} (seq {self.seq})"]
+
+    @staticmethod
+    def _not_sent(what: str) -> str:
+        return f"! {what} NOT SENT: link down; type it again once 'connected' is shown"
 
     def handle_message(self, leaf: str, payload: bytes) -> list[str]:
         """A payload received on ``<prefix>/<vehicle>/<leaf>`` → lines to show."""
@@ -122,57 +138,154 @@ class ConsoleCore:
         return f"? {leaf}: {doc}"
 
 
+@dataclass
+class _Connection:
+    """One live MQTT session: what the typed-line task publishes on, and how it says it died."""
+
+    client: aiomqtt.Client
+    lost: asyncio.Event = field(default_factory=asyncio.Event)
+    error: aiomqtt.MqttError | None = None
+
+
+def _client(cfg: GroundLinkConfig, password: str | None) -> aiomqtt.Client:
+    # clean_session: nothing the broker held for an earlier session is worth showing late.
+    return aiomqtt.Client(cfg.host, cfg.port, username=cfg.username or None,
+                          password=password, clean_session=True,
+                          keepalive=cfg.keepalive_s, timeout=cfg.publish_timeout_s,
+                          tls_params=aiomqtt.TLSParameters(
+                              ca_certs=cfg.tls.ca_file or None,
+                              certfile=cfg.tls.cert_file or None,
+                              keyfile=cfg.tls.key_file or None)
+                          if cfg.tls.enabled else None)
+
+
 async def run_console(cfg: GroundLinkConfig, core: ConsoleCore, lines: AsyncIterator[str],
                       out: Callable[[str], None], *, password: str | None = None,
-                      linger_s: float = 1.0) -> int:
+                      linger_s: float = 1.0, rng: random.Random | None = None) -> int:
     """Connect as the operator, show what arrives, send what is typed, until quit or EOF.
 
-    Returns 0 after quit/EOF; raises :class:`aiomqtt.MqttError` when the broker refuses us.
+    A broker that is not up yet, or that drops us, is retried with the link's backoff
+    (``reconnect_min_s`` .. ``reconnect_max_s``, see :class:`Backoff`), one ``!`` line per
+    failure; ``core`` (sequence numbers, pending kill token) and ``lines`` carry over.
+
+    Nothing is read from ``lines`` before the first connection (a script's piped commands wait
+    for the broker, as they always did). After that, a command typed while the link is down
+    is reported not sent and dropped, never queued: the operator chose it for the vehicle's
+    state at that moment, and an ``abort``, ``land`` or ``confirm`` delivered after an outage
+    of unknown length would act on a state nobody is looking at any more. Typing it again
+    once ``connected`` is shown is a deliberate decision on the current state.
+
+    Returns 0 after quit/EOF; raises :class:`aiomqtt.MqttError` when the broker refuses us
+    (bad credentials, not authorised: see :func:`refused_for_good`), since retrying those
+    cannot succeed.
     """
     password = cfg.password() if password is None else password
-    async with aiomqtt.Client(cfg.host, cfg.port, username=cfg.username or None,
-                              password=password, clean_session=True,
-                              keepalive=cfg.keepalive_s, timeout=cfg.publish_timeout_s,
-                              tls_params=aiomqtt.TLSParameters(
-                                  ca_certs=cfg.tls.ca_file or None,
-                                  certfile=cfg.tls.cert_file or None,
-                                  keyfile=cfg.tls.key_file or None)
-                              if cfg.tls.enabled else None) as client:
-        for leaf in LEAVES:
-            await client.subscribe(cfg.topic(leaf), qos=1)
-        out(f"connected to {cfg.host}:{cfg.port} as {cfg.username}; vehicle "
-            f"{cfg.vehicle_id}. {HELP}")
+    backoff = Backoff(cfg.reconnect_min_s, cfg.reconnect_max_s, rng or random.Random())
+    current: _Connection | None = None
+    connects = 0
+    first_connect = asyncio.Event()
 
-        async def show() -> None:
-            async for message in client.messages:
-                leaf = str(message.topic).rsplit("/", 1)[-1]
-                payload = message.payload if isinstance(message.payload, bytes) else b""
-                for text in core.handle_message(leaf, payload):
-                    out(text)
-
-        async def typed() -> None:
-            async for line in lines:
-                payloads, texts = core.handle_line(line)
-                for text in texts:
-                    out(text)
-                for payload in payloads:
-                    await client.publish(cfg.topic("cmd"), encode(payload), qos=1)
-                if core.quit:
-                    return
-            await asyncio.sleep(linger_s)  # input ended (a pipe): let the last acks arrive
-
-        tasks = [asyncio.create_task(show()), asyncio.create_task(typed())]
+    async def publish(conn: _Connection, payload: dict[str, Any]) -> None:
         try:
-            done, _ = await asyncio.wait(tasks, return_when=asyncio.FIRST_COMPLETED)
-            for task in done:
-                task.result()  # a dropped connection raises its MqttError here
-        finally:
-            for task in tasks:
-                task.cancel()
-            for task in tasks:
-                with contextlib.suppress(asyncio.CancelledError, aiomqtt.MqttError):
-                    await task
-    return 0
+            await conn.client.publish(cfg.topic("cmd"), encode(payload), qos=1)
+        except aiomqtt.MqttError as exc:
+            # No PUBACK: the broker may or may not have it. Say so, and do not resend it on
+            # the next session (same reason as for lines typed while down: it would be late).
+            out(f"! {payload['cmd']} (seq {payload['seq']}) may not have been sent ({exc}); "
+                f"watch for its ack, type it again if none comes")
+            conn.error = exc
+            conn.lost.set()  # a publish that timed out means a hung broker: reconnect
+
+    async def typed() -> None:
+        await first_connect.wait()
+        async for line in lines:
+            conn = current  # the line is judged against the link as it is now
+            payloads, texts = core.handle_line(line, link_up=conn is not None)
+            for text in texts:
+                out(text)
+            if conn is not None:  # handle_line gives no payloads while the link is down
+                for payload in payloads:
+                    await publish(conn, payload)
+            if core.quit:
+                return
+        await asyncio.sleep(linger_s)  # input ended (a pipe): let the last acks arrive
+
+    async def show(client: aiomqtt.Client) -> None:
+        async for message in client.messages:
+            leaf = str(message.topic).rsplit("/", 1)[-1]
+            payload = message.payload if isinstance(message.payload, bytes) else b""
+            for text in core.handle_message(leaf, payload):
+                out(text)
+        raise aiomqtt.MqttError("message stream ended")
+
+    async def session() -> None:
+        """One connection, from connect to the MqttError that ends it (always raises)."""
+        nonlocal current, connects
+        async with _client(cfg, password) as client:
+            for leaf in LEAVES:
+                await client.subscribe(cfg.topic(leaf), qos=1)
+            conn = _Connection(client)
+            connects += 1
+            backoff.reset()
+            out(f"connected to {cfg.host}:{cfg.port} as {cfg.username}; vehicle "
+                f"{cfg.vehicle_id}. {HELP}")
+            shower = asyncio.create_task(show(client))
+            lost = asyncio.create_task(conn.lost.wait())
+            current = conn
+            first_connect.set()
+            try:
+                await asyncio.wait((shower, lost), return_when=asyncio.FIRST_COMPLETED)
+            finally:
+                current = None  # from here on, typed commands are reported not sent
+                await _cancel(shower, lost)
+            if shower.done() and not shower.cancelled():
+                shower.result()  # the MqttError of the dropped connection
+            raise conn.error or aiomqtt.MqttError("link lost")
+
+    reader = asyncio.create_task(typed())
+    try:
+        while True:
+            connects_before = connects
+            attempt = asyncio.create_task(session())
+            await asyncio.wait((attempt, reader), return_when=asyncio.FIRST_COMPLETED)
+            if reader.done():
+                await _cancel(attempt)
+                reader.result()
+                return 0
+            exc = attempt.exception()
+            if not isinstance(exc, aiomqtt.MqttError):
+                attempt.result()  # a bug, not the network: let it show
+                raise RuntimeError("console session ended without an error")
+            if refused_for_good(exc):
+                raise exc
+            delay = backoff.delay()
+            if connects > connects_before:  # this attempt had connected: a live link died
+                out(f"! link lost: {_reason(exc)}; reconnecting in {delay:.2g} s")
+            else:
+                out(f"! cannot connect to {cfg.host}:{cfg.port}: {_reason(exc)}; retrying in "
+                    f"{delay:.2g} s")
+            await asyncio.wait((reader,), timeout=delay)
+            if reader.done():
+                reader.result()
+                return 0
+    finally:
+        await _cancel(reader)
+
+
+def _reason(exc: BaseException) -> str:
+    """The error and what caused it: aiomqtt's "Disconnected during message iteration" alone
+    does not tell the operator whether the broker went away or the network did."""
+    cause = exc.__cause__
+    return f"{exc} ({cause})" if cause is not None and str(cause) else str(exc)
+
+
+async def _cancel(*tasks: asyncio.Task[Any]) -> None:
+    """Cancel and reap tasks whose outcome no longer matters."""
+    for task in tasks:
+        task.cancel()
+    for task in tasks:
+        with contextlib.suppress(asyncio.CancelledError, aiomqtt.MqttError):
+            await task
 
 
 async def stdin_lines() -> AsyncIterator[str]:

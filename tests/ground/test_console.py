@@ -3,12 +3,17 @@
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import json
 import sys
 from collections.abc import AsyncIterator
 
+import aiomqtt
+import pytest
+
 from aaal_flight.ground.console import ConsoleCore, run_console
 from aaal_flight.ground.link import GroundLink
+from aaal_flight.ground.reconnect import refused_for_good
 from aaal_flight.ground.schema import CommandKind, encode, status_payload
 
 from .conftest import Broker
@@ -90,3 +95,159 @@ async def test_that_aaal_ground_runs_from_a_pipe_and_prints_json(broker: Broker)
     acks = [d for d in docs if d["topic"] == "ack"]
     assert [(a["seq"], a["cmd"], a["status"]) for a in acks] == [(7, "land", "accepted")]
     assert [c.kind for c in link.take_commands()] == [CommandKind.LAND]
+
+
+# ----- reconnecting ------------------------------------------------------------------------
+
+WAIT_S = 30.0  # generous: waiting for an event, not a timing requirement (shared machines)
+
+
+class Typist:
+    """An operator at the keyboard: lines are typed when the test says so, from one iterator."""
+
+    def __init__(self) -> None:
+        self._q: asyncio.Queue[str | None] = asyncio.Queue()
+
+    def type(self, line: str | None) -> None:
+        """Type ``line``; None closes the input (EOF)."""
+        self._q.put_nowait(line)
+
+    async def lines(self) -> AsyncIterator[str]:
+        while (line := await self._q.get()) is not None:
+            yield line + "\n"
+
+
+class Screen(list[str]):
+    """What the console printed, with a way to wait for it."""
+
+    def seen(self, text: str) -> int:
+        return sum(text in line for line in self)
+
+    async def shows(self, text: str, times: int = 1) -> None:
+        await until(lambda: self.seen(text) >= times, WAIT_S)
+
+
+@contextlib.asynccontextmanager
+async def console(broker: Broker, core: ConsoleCore, typist: Typist, screen: Screen,
+                  **kw: object) -> AsyncIterator[asyncio.Task[int]]:
+    task = asyncio.create_task(run_console(broker.link_config("operator"), core,
+                                           typist.lines(), screen.append, linger_s=0.0,
+                                           **kw))  # type: ignore[arg-type]
+    try:
+        yield task
+    finally:
+        if not task.done():
+            typist.type("quit")
+            with contextlib.suppress(Exception):
+                await asyncio.wait_for(asyncio.shield(task), WAIT_S)
+        task.cancel()
+        with contextlib.suppress(asyncio.CancelledError, aiomqtt.MqttError):
+            await task
+
+
+async def test_that_the_console_reconnects_after_a_broker_restart_and_commands_again(
+        broker: Broker) -> None:
+    link = GroundLink(broker.link_config())
+    core = ConsoleCore(first_seq=500, telemetry_every_s=0.0)
+    typist, screen = Typist(), Screen()
+    async with running(link), console(broker, core, typist, screen) as task:
+        await screen.shows("connected to")
+        await screen.shows("vehicle test1 online")
+        typist.type("land")
+        await screen.shows("land (seq 500): accepted")
+
+        broker.stop(kill=True)  # a crash: no goodbye to either client
+        await screen.shows("! link lost:")
+        assert not task.done()
+        online = screen.seen("vehicle test1 online")
+        broker.start()  # same port, same accounts, no persistence: no retained status left
+        await screen.shows("connected to", times=2)
+        # The vehicle is back (and subscribed) once its fresh online status reaches us.
+        await screen.shows("vehicle test1 online", times=online + 1)
+        typist.type("hold")  # same core: the numbers go on from before the outage
+        await screen.shows("hold (seq 501): accepted")
+        typist.type("quit")
+        rc = await asyncio.wait_for(task, WAIT_S)
+    assert rc == 0
+    assert [(c.seq, c.kind) for c in link.take_commands()] == [
+        (500, CommandKind.LAND), (501, CommandKind.HOLD)]
+    lost = [line for line in screen if line.startswith("! link lost:")]
+    assert len(lost) == 1 and "reconnecting in" in lost[0]
+
+
+async def test_that_a_line_typed_while_the_link_is_down_is_reported_not_sent_and_never_sent(
+        broker: Broker) -> None:
+    link = GroundLink(broker.link_config())
+    core = ConsoleCore(first_seq=700, telemetry_every_s=0.0)
+    typist, screen = Typist(), Screen()
+    async with running(link), console(broker, core, typist, screen) as task:
+        await screen.shows("connected to")
+        await screen.shows("vehicle test1 online")
+        broker.stop(kill=True)
+        await screen.shows("! link lost:")
+        typist.type("abort")
+        typist.type("help")  # what needs no link still works
+        await screen.shows("abort NOT SENT: link down")
+        await screen.shows("commands: start")
+        assert core.seq == 699  # no number spent on a command that did not leave
+
+        broker.start()
+        await screen.shows("connected to", times=2)
+        await screen.shows("vehicle test1 online", times=2)
+        typist.type("disarm")
+        await screen.shows("disarm (seq 700): accepted")
+        typist.type(None)  # EOF ends it like quit
+        rc = await asyncio.wait_for(task, WAIT_S)
+    assert rc == 0
+    # The abort typed during the outage did not arrive late.
+    assert [(c.seq, c.kind) for c in link.take_commands()] == [(700, CommandKind.DISARM)]
+
+
+def test_that_confirm_while_down_is_not_sent_and_keeps_the_token() -> None:
+    core = ConsoleCore(first_seq=1)
+    core.kill_token = "beef"
+    assert core.handle_line("confirm beef", link_up=False) == (
+        [], ["! kill confirm NOT SENT: link down; type it again once 'connected' is shown"])
+    assert core.handle_line("kill", link_up=False)[0] == []
+    assert core.seq == 0 and core.kill_token == "beef"
+    assert core.handle_line("quit", link_up=False) == ([], ["bye"])
+
+
+async def test_that_the_console_waits_for_a_broker_that_is_not_up_yet(broker: Broker) -> None:
+    broker.stop()
+    link = GroundLink(broker.link_config())
+    core = ConsoleCore(first_seq=900, telemetry_every_s=0.0)
+    typist, screen = Typist(), Screen()
+    typist.type("hold")  # typed before any connection: read once connected
+    async with console(broker, core, typist, screen) as task:
+        await screen.shows("! cannot connect to")
+        assert not task.done() and core.seq == 899
+        async with running(link):
+            broker.start()
+            await screen.shows("connected to")
+            await screen.shows("hold (seq 900)")
+            typist.type("quit")
+            assert await asyncio.wait_for(task, WAIT_S) == 0
+    assert "link lost" not in " ".join(screen)
+
+
+async def test_that_a_wrong_password_ends_the_console_instead_of_retrying(
+        broker: Broker) -> None:
+    typist, screen = Typist(), Screen()
+    with pytest.raises(aiomqtt.MqttError) as refused:
+        await asyncio.wait_for(run_console(broker.link_config("operator"), ConsoleCore(),
+                                           typist.lines(), screen.append,
+                                           password="not-the-password"), WAIT_S)
+    assert refused_for_good(refused.value)
+    assert not any(line.startswith("!") for line in screen)  # no retry was announced
+
+    bad = broker.dir / "bad.password"
+    bad.write_text("not-the-password\n")
+    proc = await asyncio.create_subprocess_exec(
+        sys.executable, "-m", "aaal_flight", "ground", "--port", str(broker.port),
+        "--vehicle-id", "test1", "--password-file", str(bad), stdin=asyncio.subprocess.PIPE,
+        stdout=asyncio.subprocess.PIPE, stderr=asyncio.subprocess.PIPE)
+    out, err = await asyncio.wait_for(proc.communicate(b"hold\n"), WAIT_S)
+    assert proc.returncode == 1, (out, err)
+    assert "refused the connection" in err.decode() and "Not authorized" in err.decode()
+    assert "--password-file" in err.decode()
