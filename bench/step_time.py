@@ -5,7 +5,9 @@ Prints median and p99 in µs; ``--json`` prints a list of objects with ``estimat
 ``compensator``, ``median_us``, ``p99_us``. The follower state and the carrier measurements
 come from a recorded-like synthetic flight (follower trailing a circling carrier), so every
 branch of the core (both logic modes, saturations) is exercised. Target: ≤ 100 µs median,
-≤ 300 µs p99 on the project machine.
+≤ 300 µs p99 on the project machine. The last two rows are Table 2's "acquisition" rows
+(harmonic estimator, camera-aware acquisition of docs/control.md §9 with its view limit in
+every synchronization step: ``ACQUISITION`` in ``aaal_flight/sim/tables.py``).
 
     .venv/bin/python bench/step_time.py [--steps 20000] [--json]
 """
@@ -23,15 +25,26 @@ import numpy as np
 from aaal_flight.core.config import CompensatorConfig, ControllerConfig, EstimatorConfig
 from aaal_flight.core.controller import Controller
 from aaal_flight.core.types import FollowerState, TargetMeasurement
+from aaal_flight.sim.tables import ACQUISITION
+from mocap.tomlconf import apply_overrides, build
 
 ESTIMATORS = ("ideal", "kf", "aise", "ca", "harmonic")
 COMPENSATORS = ("po", "shc", "ahc")
 
 
-def time_pair(estimator: str, compensator: str, steps: int, rng: np.random.Generator
-              ) -> dict[str, float | str]:
-    cfg = ControllerConfig(compensator=CompensatorConfig(kind=compensator),
-                           estimator=EstimatorConfig(kind=estimator))
+def acquisition_config(estimator: str, compensator: str) -> ControllerConfig:
+    """The controller of a Table 2 "acquisition" row (its scenario keys under ``controller.``)."""
+    keys = [k.removeprefix("controller.") for k in ACQUISITION if k.startswith("controller.")]
+    table = apply_overrides({"estimator": {"kind": estimator},
+                             "compensator": {"kind": compensator}}, keys)
+    return build(ControllerConfig, table, source="ACQUISITION")
+
+
+def time_pair(estimator: str, compensator: str, steps: int, rng: np.random.Generator,
+              variant: str = "") -> dict[str, float | str]:
+    cfg = (acquisition_config(estimator, compensator) if variant == "acquisition" else
+           ControllerConfig(compensator=CompensatorConfig(kind=compensator),
+                            estimator=EstimatorConfig(kind=estimator)))
     ctl = Controller(cfg)
     omega, dt = 1.0, 0.01
     samples = np.empty(steps)
@@ -49,7 +62,7 @@ def time_pair(estimator: str, compensator: str, steps: int, rng: np.random.Gener
         ctl.step(fol)
         samples[k] = time.perf_counter_ns() - t0
     samples_us = samples[steps // 10:] / 1000.0  # drop warm-up
-    return {"estimator": estimator, "compensator": compensator,
+    return {"estimator": estimator, "compensator": compensator, "variant": variant,
             "median_us": round(float(np.median(samples_us)), 1),
             "p99_us": round(float(np.percentile(samples_us, 99)), 1)}
 
@@ -61,13 +74,14 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
     rng = np.random.default_rng(0)
     rows = []
-    for est in ESTIMATORS:
-        for comp in COMPENSATORS:
-            rows.append(time_pair(est, comp, args.steps, rng))
-            if not args.json:
-                r = rows[-1]
-                print(f"{est:6s} {comp:4s} median {r['median_us']:7.1f} µs   "
-                      f"p99 {r['p99_us']:7.1f} µs", flush=True)
+    pairs = [(est, comp, "") for est in ESTIMATORS for comp in COMPENSATORS]
+    pairs += [("harmonic", "shc", "acquisition"), ("harmonic", "ahc", "acquisition")]
+    for est, comp, variant in pairs:
+        rows.append(time_pair(est, comp, args.steps, rng, variant))
+        if not args.json:
+            r = rows[-1]
+            print(f"{est:8s} {comp:4s} {variant:11s} median {r['median_us']:7.1f} µs   "
+                  f"p99 {r['p99_us']:7.1f} µs", flush=True)
     if args.json:
         json.dump(rows, sys.stdout, indent=1)
         print()
