@@ -101,7 +101,7 @@ class VehicleLinkConfig:
     # PX4 wants a setpoint stream before it enters offboard; the stub asks for 1 s of it
     # measured on its own clock, so exactly 1 s here lost the race under load (a dry run in the
     # full suite was refused with MAV_RESULT 2): keep a margin over what the vehicle requires
-    offboard_prestream_s: float = field(default=1.5, metadata=bounds(0.5, 5.0))
+    offboard_prestream_s: float = field(default=1.5, metadata=bounds(1.1, 5.0))
     # at q = 2: "disarm" (the follower rests on the pad), "land" (PX4 land mode) or "hold"
     on_landed: Literal["disarm", "land", "hold"] = "disarm"
 

@@ -65,8 +65,8 @@ def main() -> int:
     ap.add_argument("--omegas", type=_floats,
                     default=_floats("1.0,1.2,1.4,1.5,1.6,1.7,1.8,1.9,2.0,2.1,2.2,2.3,2.4,2.5"),
                     help="carrier rates in rad/s, comma-separated (default 1.0…2.5)")
-    ap.add_argument("--seeds", type=_ints, default=[1, 2, 3],
-                    help="scenario seeds, comma-separated (default 1,2,3)")
+    ap.add_argument("--seeds", type=_ints, default=[1, 2, 3, 4],
+                    help="scenario seeds, comma-separated (default 1,2,3,4)")
     ap.add_argument("--set", dest="overrides", action="append", default=[],
                     metavar="KEY=VALUE", help="scenario override for every row (repeatable)")
     ap.add_argument("--jobs", type=int, default=None, help="worker processes (default: 2)")

@@ -180,12 +180,13 @@ def test_that_the_fast_start_gives_a_usable_omega_from_a_third_of_a_second_of_fr
 
 # arcs of 8-15 frames at 30 Hz (what a standing-start camera sees before the pad leaves the
 # view) at the rates where the acquisition matters; slower arcs bend less than the noise. A
-# fixed population, not hypothesis: the ω error has a tail (p99 ≈ 12 %, worst ≈ 29 % in 2000
-# arcs), so the test bounds its distribution rather than every single arc.
+# fixed population, not hypothesis: the ω error has a tail, longer for short arcs (3000 arcs:
+# p95 4.9 %, worst 11 % from 12 frames on; p95 9 %, worst 37 % below), so the test bounds its
+# distribution per arc length rather than every single arc.
 def test_that_the_fit_finds_the_turn_rate_of_short_noisy_arcs():
     rng = np.random.default_rng(7)
-    errs = []
-    for _ in range(400):
+    errs: dict[bool, list[float]] = {False: [], True: []}  # keyed by "12 frames or more"
+    for _ in range(600):
         w, n, phase = rng.uniform(1.5, 3.5), int(rng.integers(8, 16)), rng.uniform(-3.1, 3.1)
         t = np.arange(n) / 30.0
         t = t - t[-1]
@@ -193,12 +194,16 @@ def test_that_the_fit_finds_the_turn_rate_of_short_noisy_arcs():
         fit = fit_harmonic(t, xy + rng.normal(0.0, 0.002, xy.shape), 4.0)
         assert fit is not None
         w_hat, states = fit
-        errs.append(abs(w_hat - w) / w)
+        errs[n >= 12].append(abs(w_hat - w) / w)
         # the state at the newest sample: position and velocity of the circle there
         assert math.hypot(states[0][0] - math.cos(phase), states[1][0] - math.sin(phase)) < 0.04
         assert math.hypot(states[0][1] + w * math.sin(phase),
                           states[1][1] - w * math.cos(phase)) < 0.15 * w
-    assert np.median(errs) <= 0.03 and np.percentile(errs, 95) <= 0.10 and max(errs) <= 0.4
+    long_arcs, short_arcs = np.array(errs[True]), np.array(errs[False])
+    assert np.median(long_arcs) <= 0.035 and np.percentile(long_arcs, 95) <= 0.07
+    assert long_arcs.max() <= 0.2
+    assert np.median(short_arcs) <= 0.035 and np.percentile(short_arcs, 95) <= 0.13
+    assert short_arcs.max() <= 0.45
 
 
 def test_that_a_straight_line_gives_no_turn_rate_and_a_standing_pad_no_fit():
