@@ -11,6 +11,7 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import json
+import math
 import random
 from collections.abc import AsyncIterator, Callable
 from dataclasses import dataclass, field
@@ -40,6 +41,11 @@ def _vec(v: Any) -> str:
     return "-" if v is None else str(v)
 
 
+def _short(payload: bytes, limit: int = 80) -> str:
+    """A payload as a short repr, for a ``! bad ... payload`` line."""
+    return repr(payload[:limit]) + ("..." if len(payload) > limit else "")
+
+
 @dataclass
 class ConsoleCore:
     """State of one operator session: the next sequence number and a pending kill token."""
@@ -50,7 +56,7 @@ class ConsoleCore:
     quit: bool = False
     seq: int = field(init=False)
     kill_token: str | None = field(init=False, default=None)
-    _next_show_t: float = field(init=False, default=-float("inf"))
+    _last_shown_t: float = field(init=False, default=-math.inf)
 
     def __post_init__(self) -> None:
         self.seq = self.first_seq - 1
@@ -94,24 +100,47 @@ class ConsoleCore:
         return f"! {what} NOT SENT: link down; type it again once 'connected' is shown"
 
     def handle_message(self, leaf: str, payload: bytes) -> list[str]:
-        """A payload received on ``<prefix>/<vehicle>/<leaf>`` → lines to show."""
+        """A payload received on ``<prefix>/<vehicle>/<leaf>`` → lines to show. Never raises.
+
+        Whatever arrives (a vehicle on another schema, a bug, anything the broker lets
+        through) is shown as one ``!`` line when it cannot be rendered: an exception here
+        would end the console, and with it the operator's abort.
+        """
         try:
             doc = json.loads(payload)
-        except ValueError:
+        except (ValueError, RecursionError):  # not JSON, not UTF-8, or nested past the stack
             return [f"! unreadable {leaf} payload ({len(payload)} bytes)"]
+        try:
+            return self._handle_doc(leaf, doc)
+        except Exception:  # noqa: BLE001 -- any field of any type: see the docstring
+            return [f"! bad {leaf} payload: {_short(payload)}"]
+
+    def _handle_doc(self, leaf: str, doc: Any) -> list[str]:
+        """:meth:`handle_message` once decoded; may raise on fields of the wrong type.
+
+        State (telemetry thinning, kill token) is only updated once the line has been
+        rendered, so a bad payload changes nothing.
+        """
         if not isinstance(doc, dict) or doc.get("v") != SCHEMA_VERSION:
             return [f"! {leaf} payload of unknown version: {str(doc)[:60]}"]
-        if leaf == "ack" and doc.get("status") == "confirm":
-            self.kill_token = str(doc.get("token"))
+        t = doc.get("t_s")
         if leaf == "telemetry":
-            t = doc.get("t_s")
-            if isinstance(t, int | float):
-                if t < self._next_show_t:
-                    return []
-                self._next_show_t = t + self.telemetry_every_s
-        if self.as_json:
-            return [json.dumps({"topic": leaf, **doc}, separators=(",", ":"))]
-        return [self._format(leaf, doc)]
+            if not isinstance(t, int | float) or not math.isfinite(t):
+                # An infinite t_s would hide all later telemetry (see below): refuse it.
+                raise ValueError(f"telemetry t_s {t!r}")
+            # Thinning: at most one line per telemetry_every_s of the vehicle's clock. A
+            # t_s below the last shown one is a restarted vehicle, shown at once (its clock
+            # starts again from 0; waiting for the old one to be passed would hide it).
+            if self._last_shown_t <= t < self._last_shown_t + self.telemetry_every_s:
+                return []
+        line = (json.dumps({"topic": leaf, **doc}, separators=(",", ":")) if self.as_json
+                else self._format(leaf, doc))
+        if leaf == "telemetry":
+            self._last_shown_t = t
+        if leaf == "ack" and doc.get("status") == "confirm" and isinstance(doc.get("token"),
+                                                                           str):
+            self.kill_token = doc["token"]
+        return [line]
 
     def _format(self, leaf: str, doc: dict[str, Any]) -> str:
         if leaf == "telemetry":

@@ -10,13 +10,15 @@ from collections.abc import AsyncIterator
 
 import aiomqtt
 import pytest
+from hypothesis import given
+from hypothesis import strategies as st
 
-from aaal_flight.ground.console import ConsoleCore, run_console
+from aaal_flight.ground.console import LEAVES, ConsoleCore, run_console
 from aaal_flight.ground.link import GroundLink
 from aaal_flight.ground.reconnect import refused_for_good
 from aaal_flight.ground.schema import CommandKind, encode, status_payload
 
-from .conftest import Broker
+from .conftest import PASSWORDS, Broker
 from .test_link_broker import running, until
 
 
@@ -52,6 +54,70 @@ def test_that_messages_render_and_telemetry_is_thinned() -> None:
     assert "confirm beef" in line and core.kill_token == "beef"
     assert "OFFLINE" in core.handle_message("status", encode(status_payload("v1", False)))[0]
     assert core.handle_message("event", b"not json")[0].startswith("!")
+
+
+BAD_PAYLOADS = [  # (leaf, doc): fields of the wrong type, each of which used to raise
+    ("event", {"v": 1, "type": "event", "t_s": None, "kind": "x", "text": "y"}),
+    ("event", {"v": 1, "type": "event", "t_s": "12", "kind": "x"}),
+    ("ack", {"v": 1, "type": "ack", "seq": 1, "cmd": "kill", "status": "confirm",
+             "token": "beef", "expires_in_s": None}),
+    ("ack", {"v": 1, "type": "ack", "seq": 1, "cmd": "kill", "status": "confirm",
+             "token": "beef", "expires_in_s": "soon"}),
+    ("telemetry", {"v": 1, "type": "telemetry", "t_s": "1.5", "state": {}}),
+    ("telemetry", {"v": 1, "type": "telemetry", "t_s": None, "state": {}}),
+    ("telemetry", {"v": 1, "type": "telemetry", "t_s": float("inf"), "state": {}}),
+    ("telemetry", {"v": 1, "type": "telemetry", "t_s": 1.0, "state": [1, 2]}),
+    ("telemetry", {"v": 1, "type": "telemetry", "t_s": 1.0, "state": "flying"}),
+    ("telemetry", {"v": 1, "type": "telemetry", "t_s": 1.0, "state": {}, "link": [0]}),
+]
+
+
+@pytest.mark.parametrize(("leaf", "doc"), BAD_PAYLOADS)
+def test_that_a_malformed_payload_is_shown_as_bad_and_changes_nothing(
+        leaf: str, doc: dict[str, object]) -> None:
+    core = ConsoleCore(telemetry_every_s=10.0)
+    (line,) = core.handle_message(leaf, json.dumps(doc).encode())
+    assert line.startswith(f"! bad {leaf} payload: b'{{")
+    assert core.kill_token is None  # the token of an ack that could not be shown is not kept
+    # Nor did a bad telemetry sample use up the thinning window: the next good one shows.
+    good = encode({"v": 1, "type": "telemetry", "t_s": 1.0, "state": {"q": 3}, "link": {}})
+    assert "q=3" in core.handle_message("telemetry", good)[0]
+
+
+def test_that_a_huge_or_deeply_nested_payload_is_one_short_line() -> None:
+    core = ConsoleCore()
+    assert core.handle_message("event", b"[" * 100_000)[0].startswith("! unreadable event")
+    (line,) = core.handle_message("event", json.dumps(
+        {"v": 1, "t_s": None, "text": "x" * 10_000}).encode())
+    assert line.startswith("! bad event payload: ") and len(line) < 200
+
+
+JSON = st.recursive(st.none() | st.booleans() | st.integers() | st.floats() | st.text(),
+                    lambda children: st.lists(children, max_size=3)
+                    | st.dictionaries(st.text(max_size=5), children, max_size=3), max_leaves=8)
+FIELDS = st.sampled_from(["t_s", "state", "link", "kind", "text", "status", "seq", "cmd",
+                          "token", "expires_in_s", "reason", "detail", "vehicle", "online"])
+
+
+@given(leaf=st.sampled_from([*LEAVES, "other"]), as_json=st.booleans(),
+       doc=st.dictionaries(FIELDS, JSON, max_size=8), raw=st.binary(max_size=40))
+def test_that_handle_message_never_raises(leaf: str, as_json: bool, doc: dict[str, object],
+                                          raw: bytes) -> None:
+    core = ConsoleCore(as_json=as_json)
+    for payload in (json.dumps({"v": 1, **doc}).encode(), raw):
+        lines = core.handle_message(leaf, payload)
+        assert all(isinstance(line, str) for line in lines) and len(lines) <= 1
+
+
+def test_that_telemetry_from_a_restarted_vehicle_shows_at_once() -> None:
+    core = ConsoleCore(telemetry_every_s=1.0)
+
+    def shown(t_s: float) -> bool:
+        return bool(core.handle_message("telemetry", encode(
+            {"v": 1, "type": "telemetry", "t_s": t_s, "state": {}, "link": {}})))
+
+    assert [shown(t) for t in (500.0, 500.5, 501.0)] == [True, False, True]
+    assert [shown(t) for t in (0.0, 0.5, 1.0)] == [True, False, True]  # clock back to 0
 
 
 async def test_that_the_console_commands_a_live_link_and_confirms_a_kill(broker: Broker) -> None:
@@ -251,3 +317,23 @@ async def test_that_a_wrong_password_ends_the_console_instead_of_retrying(
     assert proc.returncode == 1, (out, err)
     assert "refused the connection" in err.decode() and "Not authorized" in err.decode()
     assert "--password-file" in err.decode()
+
+
+async def test_that_malformed_payloads_through_the_broker_leave_the_console_commanding(
+        broker: Broker) -> None:
+    link = GroundLink(broker.link_config())
+    core = ConsoleCore(first_seq=300, telemetry_every_s=0.0)
+    typist, screen = Typist(), Screen()
+    async with running(link), console(broker, core, typist, screen) as task, \
+            aiomqtt.Client(broker.host, broker.port, username="vehicle",
+                           password=PASSWORDS["vehicle"]) as impostor:
+        await screen.shows("vehicle test1 online")
+        for leaf, doc in BAD_PAYLOADS:  # as the vehicle account may publish them
+            await impostor.publish(f"aaal/test1/{leaf}", json.dumps(doc), qos=1)
+        await screen.shows("! bad ", times=len(BAD_PAYLOADS))
+        assert not task.done()
+        typist.type("abort")  # the console still commands
+        await screen.shows("abort (seq 300): accepted")
+        typist.type("quit")
+        assert await asyncio.wait_for(task, WAIT_S) == 0
+    assert [(c.seq, c.kind) for c in link.take_commands()] == [(300, CommandKind.ABORT)]
