@@ -344,34 +344,49 @@ class FlightApp:
         self._event("offboard", text="offboard attitude control: landing sequence started")
 
     async def _wait_start_command(self) -> None:
-        from aaal_flight.ground.schema import CommandKind
+        """Hover (PX4 holds after the take-off) until the operator's start_landing.
+
+        Every other command is acted on here too, not dropped: the ground link has already
+        acked it as accepted, so an abort the operator sent while waiting must land the
+        vehicle, and a kill must kill it (found in review: this loop used to discard them).
+        """
         self._event("wait_start", text="waiting for the operator's start_landing")
         while True:
-            if self.ground is not None:
-                for c in self.ground.take_commands():
-                    if c.kind == CommandKind.START_LANDING:
-                        return
+            op = Operator.NONE
+            start = False
+            for c in self._take_commands():
+                self._event("operator", text=f"operator: {c} (before the landing started)")
+                start = start or c == "start_landing"
+                op = max(op, _OPERATOR.get(c, Operator.NONE), key=_SEVERITY.index)
+            if op is Operator.KILL:
+                await self._terminal("kill")
+                raise FlightAborted("operator kill before the landing started")
+            if op is Operator.LAND:
+                # the shutdown lands whatever is in the air and not left in a deliberate state
+                raise FlightAborted("operator abort before the landing started: land")
+            if start and op is not Operator.HOLD:  # a hold in the same breath keeps waiting
+                return
             if self._signal_abort:
                 raise FlightAborted("signal before the landing started")
             await asyncio.sleep(0.05)
 
-    def _operator(self) -> Operator:
-        op = Operator.NONE
-        cmds: list = []
+    def _take_commands(self) -> list[str]:
+        """Operator commands since the last call: the ground link's, then the local queue's."""
+        cmds: list[str] = []
         if self.ground is not None:
             cmds += [c.kind.value for c in self.ground.take_commands()]
         if self._operator_queue is not None:
             while not self._operator_queue.empty():
-                cmds.append(self._operator_queue.get_nowait())
-        mapping = {"hold": Operator.HOLD, "resume": Operator.RESUME, "start_landing":
-                   Operator.RESUME, "abort": Operator.LAND, "land": Operator.LAND,
-                   "disarm": Operator.KILL, "kill": Operator.KILL}
-        for c in cmds:
-            new = mapping.get(str(c), Operator.NONE)
+                cmds.append(str(self._operator_queue.get_nowait()))
+        return cmds
+
+    def _operator(self) -> Operator:
+        op = Operator.NONE
+        for c in self._take_commands():
+            new = _OPERATOR.get(c, Operator.NONE)
             self._event("operator", text=f"operator: {c}")
             # the most severe command of the tick wins
-            order = [Operator.NONE, Operator.RESUME, Operator.HOLD, Operator.LAND, Operator.KILL]
-            if order.index(new) > order.index(op):
+            if _SEVERITY.index(new) > _SEVERITY.index(op):
                 op = new
         return op
 
@@ -628,6 +643,13 @@ class FlightApp:
             self.log.close()
         with contextlib.suppress(Exception):
             await self.link.close()
+
+
+# What each operator command asks of the supervisor, and which wins when several arrive at once
+_OPERATOR = {"hold": Operator.HOLD, "resume": Operator.RESUME, "start_landing": Operator.RESUME,
+             "abort": Operator.LAND, "land": Operator.LAND, "disarm": Operator.KILL,
+             "kill": Operator.KILL}
+_SEVERITY = [Operator.NONE, Operator.RESUME, Operator.HOLD, Operator.LAND, Operator.KILL]
 
 
 def _reasons(out: SupervisorOutput) -> str:
