@@ -167,13 +167,19 @@ class ConsoleCore:
         return f"? {leaf}: {doc}"
 
 
-@dataclass
+@dataclass(eq=False)
 class _Connection:
-    """One live MQTT session: what the typed-line task publishes on, and how it says it died."""
+    """One live MQTT session: what typed commands are published on, and how it says it died.
+
+    ``generation`` counts sessions (1 for the first). A command is bound to the session that
+    was up when its line was read and is never published on a later one.
+    """
 
     client: aiomqtt.Client
+    generation: int
     lost: asyncio.Event = field(default_factory=asyncio.Event)
     error: aiomqtt.MqttError | None = None
+    inflight: set[asyncio.Task[None]] = field(default_factory=set)
 
 
 def _client(cfg: GroundLinkConfig, password: str | None) -> aiomqtt.Client:
@@ -204,57 +210,92 @@ async def run_console(cfg: GroundLinkConfig, core: ConsoleCore, lines: AsyncIter
     of unknown length would act on a state nobody is looking at any more. Typing it again
     once ``connected`` is shown is a deliberate decision on the current state.
 
-    Returns 0 after quit/EOF; raises :class:`aiomqtt.MqttError` when the broker refuses us
-    (bad credentials, not authorised: see :func:`refused_for_good`), since retrying those
-    cannot succeed.
+    Lines are read by a task of their own, never held up by a publish awaiting its PUBACK
+    (aiomqtt does not fail one when the connection drops: it waits ``publish_timeout_s``,
+    longer than a reconnect takes). Each command is published by its own task on the session
+    that was up when its line was read; a publish still unacknowledged when that session ends
+    is reported ``may not have been sent``, never repeated on the next session.
+
+    Returns 0 after quit/EOF (once the commands already sent have their PUBACK or failed);
+    raises :class:`aiomqtt.MqttError` when the broker refuses us (bad credentials, not
+    authorised: see :func:`refused_for_good`), since retrying those cannot succeed.
     """
     password = cfg.password() if password is None else password
     backoff = Backoff(cfg.reconnect_min_s, cfg.reconnect_max_s, rng or random.Random())
-    current: _Connection | None = None
-    connects = 0
+    current: _Connection | None = None  # the session up right now, if any
+    generation = 0  # sessions so far
     first_connect = asyncio.Event()
+    inflight: set[asyncio.Task[None]] = set()  # publishes of every session, for quit/EOF
 
     async def publish(conn: _Connection, payload: dict[str, Any]) -> None:
+        what = f"{payload['cmd']} (seq {payload['seq']})"
+        if current is not conn:
+            # Its session ended between reading the line and this task's first step: the
+            # link was down by the time the command could leave. Same rule as a line typed
+            # while down.
+            out(f"! {what} NOT SENT: link lost before it left; type it again once "
+                f"'connected' is shown")
+            return
         try:
             await conn.client.publish(cfg.topic("cmd"), encode(payload), qos=1)
         except aiomqtt.MqttError as exc:
             # No PUBACK: the broker may or may not have it. Say so, and do not resend it on
             # the next session (same reason as for lines typed while down: it would be late).
-            out(f"! {payload['cmd']} (seq {payload['seq']}) may not have been sent ({exc}); "
-                f"watch for its ack, type it again if none comes")
+            out(f"! {what} may not have been sent ({exc}); watch for its ack, type it again "
+                f"if none comes")
             conn.error = exc
             conn.lost.set()  # a publish that timed out means a hung broker: reconnect
+        except asyncio.CancelledError:
+            # Its session ended (or the console did) before the PUBACK came.
+            out(f"! {what} may not have been sent (link lost before the broker acknowledged "
+                f"it); watch for its ack, type it again if none comes")
+            raise
+
+    def send(conn: _Connection, payload: dict[str, Any]) -> None:
+        """Publish ``payload`` on ``conn`` in a task of its own (lines keep being read)."""
+        task = asyncio.create_task(publish(conn, payload))
+        for tasks in (inflight, conn.inflight):
+            tasks.add(task)
+            task.add_done_callback(tasks.discard)
+
+    async def settle() -> None:
+        """Wait for the commands already sent: each ends with its PUBACK, its timeout or its
+        session, so this is bounded by ``publish_timeout_s``."""
+        while inflight:
+            await asyncio.wait(set(inflight))
 
     async def typed() -> None:
         await first_connect.wait()
         async for line in lines:
-            conn = current  # the line is judged against the link as it is now
+            conn = current  # the line is judged against the link as it is when it is read
             payloads, texts = core.handle_line(line, link_up=conn is not None)
             for text in texts:
                 out(text)
             if conn is not None:  # handle_line gives no payloads while the link is down
                 for payload in payloads:
-                    await publish(conn, payload)
+                    send(conn, payload)
             if core.quit:
+                await settle()
                 return
+        await settle()
         await asyncio.sleep(linger_s)  # input ended (a pipe): let the last acks arrive
 
     async def show(client: aiomqtt.Client) -> None:
         async for message in client.messages:
             leaf = str(message.topic).rsplit("/", 1)[-1]
             payload = message.payload if isinstance(message.payload, bytes) else b""
-            for text in core.handle_message(leaf, payload):
+            for text in core.handle_message(leaf, payload):  # never raises
                 out(text)
         raise aiomqtt.MqttError("message stream ended")
 
     async def session() -> None:
         """One connection, from connect to the MqttError that ends it (always raises)."""
-        nonlocal current, connects
+        nonlocal current, generation
         async with _client(cfg, password) as client:
             for leaf in LEAVES:
                 await client.subscribe(cfg.topic(leaf), qos=1)
-            conn = _Connection(client)
-            connects += 1
+            generation += 1
+            conn = _Connection(client, generation)
             backoff.reset()
             out(f"connected to {cfg.host}:{cfg.port} as {cfg.username}; vehicle "
                 f"{cfg.vehicle_id}. {HELP}")
@@ -266,7 +307,8 @@ async def run_console(cfg: GroundLinkConfig, core: ConsoleCore, lines: AsyncIter
                 await asyncio.wait((shower, lost), return_when=asyncio.FIRST_COMPLETED)
             finally:
                 current = None  # from here on, typed commands are reported not sent
-                await _cancel(shower, lost)
+                # Its unacknowledged publishes end with it (reported), before "link lost".
+                await _cancel(shower, lost, *conn.inflight)
             if shower.done() and not shower.cancelled():
                 shower.result()  # the MqttError of the dropped connection
             raise conn.error or aiomqtt.MqttError("link lost")
@@ -274,7 +316,7 @@ async def run_console(cfg: GroundLinkConfig, core: ConsoleCore, lines: AsyncIter
     reader = asyncio.create_task(typed())
     try:
         while True:
-            connects_before = connects
+            generation_before = generation
             attempt = asyncio.create_task(session())
             await asyncio.wait((attempt, reader), return_when=asyncio.FIRST_COMPLETED)
             if reader.done():
@@ -288,7 +330,7 @@ async def run_console(cfg: GroundLinkConfig, core: ConsoleCore, lines: AsyncIter
             if refused_for_good(exc):
                 raise exc
             delay = backoff.delay()
-            if connects > connects_before:  # this attempt had connected: a live link died
+            if generation > generation_before:  # this attempt had connected: a live link died
                 out(f"! link lost: {_reason(exc)}; reconnecting in {delay:.2g} s")
             else:
                 out(f"! cannot connect to {cfg.host}:{cfg.port}: {_reason(exc)}; retrying in "
@@ -298,7 +340,7 @@ async def run_console(cfg: GroundLinkConfig, core: ConsoleCore, lines: AsyncIter
                 reader.result()
                 return 0
     finally:
-        await _cancel(reader)
+        await _cancel(reader, *inflight)
 
 
 def _reason(exc: BaseException) -> str:

@@ -5,6 +5,8 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import json
+import os
+import signal
 import sys
 from collections.abc import AsyncIterator
 
@@ -196,9 +198,11 @@ class Screen(list[str]):
 @contextlib.asynccontextmanager
 async def console(broker: Broker, core: ConsoleCore, typist: Typist, screen: Screen,
                   **kw: object) -> AsyncIterator[asyncio.Task[int]]:
-    task = asyncio.create_task(run_console(broker.link_config("operator"), core,
-                                           typist.lines(), screen.append, linger_s=0.0,
-                                           **kw))  # type: ignore[arg-type]
+    """``run_console`` as a task; ``publish_timeout_s`` goes to the config, the rest to it."""
+    cfg = broker.link_config("operator", **{k: kw.pop(k) for k in ("publish_timeout_s",)
+                                            if k in kw})
+    task = asyncio.create_task(run_console(cfg, core, typist.lines(), screen.append,
+                                           linger_s=0.0, **kw))  # type: ignore[arg-type]
     try:
         yield task
     finally:
@@ -337,3 +341,46 @@ async def test_that_malformed_payloads_through_the_broker_leave_the_console_comm
         typist.type("quit")
         assert await asyncio.wait_for(task, WAIT_S) == 0
     assert [(c.seq, c.kind) for c in link.take_commands()] == [(300, CommandKind.ABORT)]
+
+
+async def test_that_a_line_typed_in_an_outage_is_not_sent_late_behind_a_hung_publish(
+        broker: Broker) -> None:
+    """The reviewer's case: ``land`` is published to a hung broker (SIGSTOP, no PUBACK), the
+    broker dies, ``abort`` is typed while ``! link lost`` is on the screen, the broker comes
+    back. aiomqtt keeps the pending publish until ``publish_timeout_s`` (long here), so a
+    console that read lines only between publishes used to read ``abort`` then, find the
+    new session up, and send it late."""
+    link = GroundLink(broker.link_config())
+    core = ConsoleCore(first_seq=800, telemetry_every_s=0.0)
+    typist, screen = Typist(), Screen()
+    async with running(link), console(broker, core, typist, screen,
+                                      publish_timeout_s=WAIT_S / 2) as task:
+        await screen.shows("vehicle test1 online")
+        assert broker.proc is not None
+        os.kill(broker.proc.pid, signal.SIGSTOP)  # hung: takes the PUBLISH, never answers
+        try:
+            typist.type("land")
+            await screen.shows("> land (seq 800)")
+            typist.type("help")  # to be read while the land publish is still pending
+            await asyncio.sleep(0.3)  # let the PUBLISH reach the hung broker's socket
+        finally:
+            broker.stop(kill=True)  # SIGKILL works on a stopped process
+        await screen.shows("! link lost:")
+        typist.type("abort")
+        broker.start()  # at once, as in the review: the new session is up within 0.2 s
+        await screen.shows("abort NOT SENT: link down")
+        await screen.shows("connected to", times=2)
+        await screen.shows("vehicle test1 online", times=2)
+        typist.type("hold")  # anything the old console held back would have gone first
+        await screen.shows("hold (seq 801): accepted")
+        # The land's session ended without its PUBACK: reported, and never sent again.
+        await screen.shows("land (seq 800) may not have been sent")
+        typist.type("quit")
+        assert await asyncio.wait_for(task, WAIT_S) == 0
+    kinds = [c.kind for c in link.take_commands()]
+    assert CommandKind.ABORT not in kinds and kinds[-1:] == [CommandKind.HOLD]
+    assert not any("abort (seq" in line for line in screen)
+    # help was read while land was pending, not once the link was already lost.
+    helps = [i for i, line in enumerate(screen) if line.startswith("commands:")]
+    lost = next(i for i, line in enumerate(screen) if line.startswith("! link lost:"))
+    assert helps and helps[0] < lost
