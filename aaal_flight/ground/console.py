@@ -167,6 +167,16 @@ class ConsoleCore:
         return f"? {leaf}: {doc}"
 
 
+class NeverConnectedError(Exception):
+    """:func:`run_console` gave up: no connection within ``connect_timeout_s`` of its start."""
+
+    def __init__(self, host: str, port: int, waited_s: float,
+                 last_error: BaseException | None) -> None:
+        self.host, self.port, self.waited_s, self.last_error = host, port, waited_s, last_error
+        why = f" (last error: {_reason(last_error)})" if last_error is not None else ""
+        super().__init__(f"no connection to broker {host}:{port} within {waited_s:g} s{why}")
+
+
 @dataclass(eq=False)
 class _Connection:
     """One live MQTT session: what typed commands are published on, and how it says it died.
@@ -196,15 +206,21 @@ def _client(cfg: GroundLinkConfig, password: str | None) -> aiomqtt.Client:
 
 async def run_console(cfg: GroundLinkConfig, core: ConsoleCore, lines: AsyncIterator[str],
                       out: Callable[[str], None], *, password: str | None = None,
-                      linger_s: float = 1.0, rng: random.Random | None = None) -> int:
+                      linger_s: float = 1.0, rng: random.Random | None = None,
+                      hold_lines_until_connected: bool = True,
+                      connect_timeout_s: float | None = None) -> int:
     """Connect as the operator, show what arrives, send what is typed, until quit or EOF.
 
     A broker that is not up yet, or that drops us, is retried with the link's backoff
     (``reconnect_min_s`` .. ``reconnect_max_s``, see :class:`Backoff`), one ``!`` line per
     failure; ``core`` (sequence numbers, pending kill token) and ``lines`` carry over.
 
-    Nothing is read from ``lines`` before the first connection (a script's piped commands wait
-    for the broker, as they always did). After that, a command typed while the link is down
+    With ``hold_lines_until_connected`` (a script's piped commands: they wait for the broker,
+    as they always did) nothing is read from ``lines`` before the first connection, and
+    ``connect_timeout_s`` (None: no limit) bounds that wait with :class:`NeverConnectedError`.
+    Without it (an operator at a terminal) lines are read at once: ``quit`` and EOF work
+    before any connection, and a command typed before it is refused like one typed during an
+    outage. From the first connection on, a command typed while the link is down
     is reported not sent and dropped, never queued: the operator chose it for the vehicle's
     state at that moment, and an ``abort``, ``land`` or ``confirm`` delivered after an outage
     of unknown length would act on a state nobody is looking at any more. Typing it again
@@ -218,8 +234,11 @@ async def run_console(cfg: GroundLinkConfig, core: ConsoleCore, lines: AsyncIter
 
     Returns 0 after quit/EOF (once the commands already sent have their PUBACK or failed);
     raises :class:`aiomqtt.MqttError` when the broker refuses us (bad credentials, not
-    authorised: see :func:`refused_for_good`), since retrying those cannot succeed.
+    authorised: see :func:`refused_for_good`), since retrying those cannot succeed, and
+    :class:`NeverConnectedError` as above.
     """
+    loop = asyncio.get_running_loop()
+    deadline = None if connect_timeout_s is None else loop.time() + connect_timeout_s
     password = cfg.password() if password is None else password
     backoff = Backoff(cfg.reconnect_min_s, cfg.reconnect_max_s, rng or random.Random())
     current: _Connection | None = None  # the session up right now, if any
@@ -265,7 +284,8 @@ async def run_console(cfg: GroundLinkConfig, core: ConsoleCore, lines: AsyncIter
             await asyncio.wait(set(inflight))
 
     async def typed() -> None:
-        await first_connect.wait()
+        if hold_lines_until_connected:
+            await first_connect.wait()
         async for line in lines:
             conn = current  # the line is judged against the link as it is when it is read
             payloads, texts = core.handle_line(line, link_up=conn is not None)
@@ -313,12 +333,26 @@ async def run_console(cfg: GroundLinkConfig, core: ConsoleCore, lines: AsyncIter
                 shower.result()  # the MqttError of the dropped connection
             raise conn.error or aiomqtt.MqttError("link lost")
 
+    def budget() -> float | None:
+        """Seconds left to make the first connection (None: no limit, or connected once)."""
+        if deadline is None or generation > 0:
+            return None
+        return max(0.0, deadline - loop.time())
+
+    last_error: BaseException | None = None
     reader = asyncio.create_task(typed())
     try:
         while True:
             generation_before = generation
             attempt = asyncio.create_task(session())
-            await asyncio.wait((attempt, reader), return_when=asyncio.FIRST_COMPLETED)
+            while not (attempt.done() or reader.done()):
+                left = budget()
+                if left == 0.0:  # never connected, and out of time (a connect may hang)
+                    await _cancel(attempt)
+                    raise NeverConnectedError(cfg.host, cfg.port, connect_timeout_s or 0.0,
+                                              last_error)
+                await asyncio.wait((attempt, reader), timeout=left,
+                                   return_when=asyncio.FIRST_COMPLETED)
             if reader.done():
                 await _cancel(attempt)
                 reader.result()
@@ -329,13 +363,15 @@ async def run_console(cfg: GroundLinkConfig, core: ConsoleCore, lines: AsyncIter
                 raise RuntimeError("console session ended without an error")
             if refused_for_good(exc):
                 raise exc
+            last_error = exc
             delay = backoff.delay()
             if generation > generation_before:  # this attempt had connected: a live link died
                 out(f"! link lost: {_reason(exc)}; reconnecting in {delay:.2g} s")
             else:
                 out(f"! cannot connect to {cfg.host}:{cfg.port}: {_reason(exc)}; retrying in "
                     f"{delay:.2g} s")
-            await asyncio.wait((reader,), timeout=delay)
+            left = budget()
+            await asyncio.wait((reader,), timeout=delay if left is None else min(delay, left))
             if reader.done():
                 reader.result()
                 return 0

@@ -6,6 +6,7 @@ import asyncio
 import contextlib
 import json
 import os
+import pty
 import signal
 import sys
 from collections.abc import AsyncIterator
@@ -384,3 +385,81 @@ async def test_that_a_line_typed_in_an_outage_is_not_sent_late_behind_a_hung_pub
     helps = [i for i, line in enumerate(screen) if line.startswith("commands:")]
     lost = next(i for i, line in enumerate(screen) if line.startswith("! link lost:"))
     assert helps and helps[0] < lost
+
+
+# ----- before the first connection ---------------------------------------------------------
+
+async def test_that_at_a_terminal_a_line_before_the_first_connection_is_not_sent(
+        broker: Broker) -> None:
+    broker.stop()
+    link = GroundLink(broker.link_config())
+    core = ConsoleCore(first_seq=100, telemetry_every_s=0.0)
+    typist, screen = Typist(), Screen()
+    async with console(broker, core, typist, screen, hold_lines_until_connected=False) as task:
+        await screen.shows("! cannot connect to")
+        typist.type("hold")  # the broker is not up yet: answered now, never sent later
+        await screen.shows("hold NOT SENT: link down")
+        assert core.seq == 99
+        async with running(link):
+            broker.start()
+            await screen.shows("connected to")
+            await screen.shows("vehicle test1 online")
+            typist.type("disarm")
+            await screen.shows("disarm (seq 100): accepted")
+            typist.type("quit")
+            assert await asyncio.wait_for(task, WAIT_S) == 0
+    assert [(c.seq, c.kind) for c in link.take_commands()] == [(100, CommandKind.DISARM)]
+
+
+async def test_that_at_a_terminal_quit_and_eof_work_before_any_connection(
+        broker: Broker) -> None:
+    broker.stop()
+    for last in ("quit", None):
+        typist, screen = Typist(), Screen()
+        async with console(broker, ConsoleCore(), typist, screen,
+                           hold_lines_until_connected=False) as task:
+            await screen.shows("! cannot connect to")
+            typist.type(last)
+            assert await asyncio.wait_for(task, WAIT_S) == 0
+        assert "connected to" not in " ".join(screen)
+
+
+async def test_that_a_piped_console_that_never_connects_exits_1_naming_the_broker(
+        broker: Broker) -> None:
+    broker.stop()  # nothing listens on its port
+    pw = broker.link_config("operator").password_file
+    proc = await asyncio.create_subprocess_exec(
+        sys.executable, "-m", "aaal_flight", "ground", "--port", str(broker.port),
+        "--vehicle-id", "test1", "--password-file", pw, "--connect-timeout-s", "1",
+        stdin=asyncio.subprocess.PIPE, stdout=asyncio.subprocess.PIPE,
+        stderr=asyncio.subprocess.PIPE)
+    out, err = await asyncio.wait_for(proc.communicate(b"hold\n"), WAIT_S)
+    assert proc.returncode == 1, (out, err)
+    assert f"no connection to broker 127.0.0.1:{broker.port} within 1 s" in err.decode()
+    assert "hold" not in out.decode()  # held, never read: neither sent nor refused
+
+
+async def test_that_aaal_ground_at_a_terminal_refuses_early_lines_and_quits_unconnected(
+        broker: Broker) -> None:
+    broker.stop()
+    pw = broker.link_config("operator").password_file
+    leader, follower = pty.openpty()  # stdin is a terminal: the CLI must not hold lines
+    try:
+        proc = await asyncio.create_subprocess_exec(
+            sys.executable, "-m", "aaal_flight", "ground", "--port", str(broker.port),
+            "--vehicle-id", "test1", "--password-file", pw, "--connect-timeout-s", "1",
+            stdin=follower, stdout=asyncio.subprocess.PIPE, stderr=asyncio.subprocess.PIPE)
+        os.write(leader, b"hold\n")
+        assert proc.stdout is not None
+        seen = b""
+        while b"NOT SENT" not in seen:
+            seen += await asyncio.wait_for(proc.stdout.readline(), WAIT_S)
+        await asyncio.sleep(1.5)  # past --connect-timeout-s, which must not apply here
+        os.write(leader, b"quit\n")
+        out, err = await asyncio.wait_for(proc.communicate(), WAIT_S)
+    finally:
+        os.close(leader)
+        os.close(follower)
+    # quit worked unconnected, and --connect-timeout-s does not apply at a terminal.
+    assert proc.returncode == 0, (seen, out, err)
+    assert b"hold NOT SENT: link down" in seen and b"bye" in out
