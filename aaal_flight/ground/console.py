@@ -34,6 +34,10 @@ HELP = ("commands: start | hold | abort | land | disarm | kill (then: confirm TO
 
 LEAVES = ("telemetry", "event", "ack", "status")
 
+# A session must stay up this long (or reconnect_max_s, if longer) before the backoff starts
+# again from reconnect_min_s: see Backoff.session_ended.
+STABLE_SESSION_S = 5.0
+
 
 def _vec(v: Any) -> str:
     if isinstance(v, list) and all(isinstance(x, int | float) for x in v):
@@ -187,6 +191,7 @@ class _Connection:
 
     client: aiomqtt.Client
     generation: int
+    up_at: float  # loop time of its CONNACK and subscriptions
     lost: asyncio.Event = field(default_factory=asyncio.Event)
     error: aiomqtt.MqttError | None = None
     inflight: set[asyncio.Task[None]] = field(default_factory=set)
@@ -208,12 +213,16 @@ async def run_console(cfg: GroundLinkConfig, core: ConsoleCore, lines: AsyncIter
                       out: Callable[[str], None], *, password: str | None = None,
                       linger_s: float = 1.0, rng: random.Random | None = None,
                       hold_lines_until_connected: bool = True,
-                      connect_timeout_s: float | None = None) -> int:
+                      connect_timeout_s: float | None = None,
+                      stable_session_s: float | None = None) -> int:
     """Connect as the operator, show what arrives, send what is typed, until quit or EOF.
 
     A broker that is not up yet, or that drops us, is retried with the link's backoff
     (``reconnect_min_s`` .. ``reconnect_max_s``, see :class:`Backoff`), one ``!`` line per
-    failure; ``core`` (sequence numbers, pending kill token) and ``lines`` carry over.
+    failure; ``core`` (sequence numbers, pending kill token) and ``lines`` carry over. The
+    backoff starts again from ``reconnect_min_s`` only after a session that stayed up
+    ``stable_session_s`` (default: :data:`STABLE_SESSION_S` or ``reconnect_max_s``, whichever
+    is longer), so a broker that accepts then drops at once is not hammered.
 
     With ``hold_lines_until_connected`` (a script's piped commands: they wait for the broker,
     as they always did) nothing is read from ``lines`` before the first connection, and
@@ -239,12 +248,15 @@ async def run_console(cfg: GroundLinkConfig, core: ConsoleCore, lines: AsyncIter
     """
     loop = asyncio.get_running_loop()
     deadline = None if connect_timeout_s is None else loop.time() + connect_timeout_s
+    stable_s = (max(STABLE_SESSION_S, cfg.reconnect_max_s) if stable_session_s is None
+                else stable_session_s)
     password = cfg.password() if password is None else password
     backoff = Backoff(cfg.reconnect_min_s, cfg.reconnect_max_s, rng or random.Random())
     current: _Connection | None = None  # the session up right now, if any
     generation = 0  # sessions so far
     first_connect = asyncio.Event()
     inflight: set[asyncio.Task[None]] = set()  # publishes of every session, for quit/EOF
+    latest: _Connection | None = None  # the last session that connected
 
     async def publish(conn: _Connection, payload: dict[str, Any]) -> None:
         what = f"{payload['cmd']} (seq {payload['seq']})"
@@ -310,15 +322,16 @@ async def run_console(cfg: GroundLinkConfig, core: ConsoleCore, lines: AsyncIter
 
     async def session() -> None:
         """One connection, from connect to the MqttError that ends it (always raises)."""
-        nonlocal current, generation
+        nonlocal current, generation, latest
         async with _client(cfg, password) as client:
             for leaf in LEAVES:
                 await client.subscribe(cfg.topic(leaf), qos=1)
             generation += 1
-            conn = _Connection(client, generation)
-            backoff.reset()
+            conn = _Connection(client, generation, loop.time())
+            latest = conn
+            # HELP once: a flapping link must not fill the screen with it.
             out(f"connected to {cfg.host}:{cfg.port} as {cfg.username}; vehicle "
-                f"{cfg.vehicle_id}. {HELP}")
+                f"{cfg.vehicle_id}." + (f" {HELP}" if generation == 1 else ""))
             shower = asyncio.create_task(show(client))
             lost = asyncio.create_task(conn.lost.wait())
             current = conn
@@ -364,6 +377,8 @@ async def run_console(cfg: GroundLinkConfig, core: ConsoleCore, lines: AsyncIter
             if refused_for_good(exc):
                 raise exc
             last_error = exc
+            if generation > generation_before and latest is not None:
+                backoff.session_ended(loop.time() - latest.up_at, stable_s)
             delay = backoff.delay()
             if generation > generation_before:  # this attempt had connected: a live link died
                 out(f"! link lost: {_reason(exc)}; reconnecting in {delay:.2g} s")

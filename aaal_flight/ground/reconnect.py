@@ -49,7 +49,8 @@ def refused_for_good(exc: BaseException) -> bool:
 
 @dataclass
 class Backoff:
-    """Exponential backoff with jitter: ``delay()`` after each failure, ``reset()`` on success."""
+    """Exponential backoff with jitter: ``delay()`` after each failure, ``reset()`` on success
+    (or ``session_ended()``, which resets only after a session that stayed up)."""
 
     min_s: float
     max_s: float
@@ -67,6 +68,16 @@ class Backoff:
     def reset(self) -> None:
         """A connection succeeded: the next failure waits ``min_s`` again."""
         self._step_s = self.min_s
+
+    def session_ended(self, up_s: float, stable_s: float) -> None:
+        """A session that was up ``up_s`` ended: reset only if it lasted ``stable_s``.
+
+        A CONNACK alone is no proof that the broker is healthy: one that accepts then drops
+        at once (overloaded, a proxy or ACL plugin failing) would otherwise be hammered
+        every ``min_s``. Only a session that held for a while earns a fresh start.
+        """
+        if up_s >= stable_s:
+            self.reset()
 
     def delay(self) -> float:
         """The wait before the next attempt (in [step/2, step]); doubles the step, up to max."""

@@ -4,9 +4,11 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import dataclasses
 import json
 import os
 import pty
+import random
 import signal
 import sys
 from collections.abc import AsyncIterator
@@ -18,7 +20,7 @@ from hypothesis import strategies as st
 
 from aaal_flight.ground.console import LEAVES, ConsoleCore, run_console
 from aaal_flight.ground.link import GroundLink
-from aaal_flight.ground.reconnect import refused_for_good
+from aaal_flight.ground.reconnect import Backoff, refused_for_good
 from aaal_flight.ground.schema import CommandKind, encode, status_payload
 
 from .conftest import PASSWORDS, Broker
@@ -463,3 +465,91 @@ async def test_that_aaal_ground_at_a_terminal_refuses_early_lines_and_quits_unco
     # quit worked unconnected, and --connect-timeout-s does not apply at a terminal.
     assert proc.returncode == 0, (seen, out, err)
     assert b"hold NOT SENT: link down" in seen and b"bye" in out
+
+
+# ----- a broker that accepts then drops at once --------------------------------------------
+
+def test_that_the_backoff_restarts_only_after_a_session_that_stayed_up() -> None:
+    backoff = Backoff(0.1, 1.0, random.Random(1))
+    for _ in range(5):
+        backoff.delay()
+    assert backoff.step_s == 1.0
+    backoff.session_ended(up_s=0.2, stable_s=5.0)  # accepted then dropped: no fresh start
+    assert backoff.step_s == 1.0
+    backoff.session_ended(up_s=5.0, stable_s=5.0)
+    assert backoff.step_s == 0.1
+
+
+# What mosquitto answers a fresh MQTT 3.1.1 session of the console with: CONNACK (4 bytes),
+# then one SUBACK (5 bytes) per leaf. Cut there, the session is up and drops at once.
+CONNACK_AND_SUBACKS = 4 + 5 * len(LEAVES)
+
+
+@contextlib.asynccontextmanager
+async def flapping_proxy(broker: Broker, cut_after: int) -> AsyncIterator[int]:
+    """A TCP proxy to ``broker`` that closes each connection once ``cut_after`` bytes have
+    come back from the broker; yields its port."""
+
+    async def relay(client_r: asyncio.StreamReader, client_w: asyncio.StreamWriter) -> None:
+        try:
+            broker_r, broker_w = await asyncio.open_connection(broker.host, broker.port)
+        except OSError:
+            client_w.close()
+            return
+
+        async def upstream() -> None:
+            while data := await client_r.read(4096):
+                broker_w.write(data)
+                await broker_w.drain()
+
+        up = asyncio.create_task(upstream())
+        try:
+            sent = 0
+            while sent < cut_after and (data := await broker_r.read(cut_after - sent)):
+                client_w.write(data)
+                await client_w.drain()
+                sent += len(data)
+        except OSError:
+            pass
+        finally:
+            up.cancel()
+            with contextlib.suppress(asyncio.CancelledError, OSError):
+                await up
+            for w in (client_w, broker_w):
+                w.close()
+
+    server = await asyncio.start_server(relay, broker.host, 0)
+    try:
+        yield server.sockets[0].getsockname()[1]
+    finally:
+        server.close()
+        await server.wait_closed()
+
+
+@pytest.mark.parametrize("stable_session_s", [None, 0.0])
+async def test_that_a_broker_dropping_each_session_at_once_is_retried_ever_slower(
+        broker: Broker, stable_session_s: float | None) -> None:
+    """reconnect_min_s 0.05 doubling to reconnect_max_s 0.5: from the 5th loss on the step
+    is 0.5 and each wait at least 0.25 s, unless every session counts as stable (0.0), in
+    which case the wait stays at most reconnect_min_s."""
+    screen = Screen()
+    typist = Typist()
+    async with flapping_proxy(broker, CONNACK_AND_SUBACKS) as port:
+        cfg = dataclasses.replace(broker.link_config("operator"), port=port)
+        task = asyncio.create_task(run_console(cfg, ConsoleCore(), typist.lines(),
+                                               screen.append, linger_s=0.0,
+                                               stable_session_s=stable_session_s))
+        try:
+            await screen.shows("! link lost:", times=7)
+        finally:
+            typist.type("quit")
+            assert await asyncio.wait_for(task, WAIT_S) == 0
+    waits = [float(line.rsplit("reconnecting in ", 1)[1].split()[0])
+             for line in screen if line.startswith("! link lost:")]
+    if stable_session_s is None:
+        assert all(w >= 0.25 for w in waits[4:]), waits
+    else:
+        assert all(w <= 0.05 for w in waits), waits
+    connected = [line for line in screen if line.startswith("connected to")]
+    assert len(connected) >= 7 and "commands:" in connected[0]
+    assert not any("commands:" in line for line in connected[1:])  # HELP on the first only
