@@ -80,22 +80,29 @@ async def test_that_a_slow_land_ack_is_not_overridden_by_the_loop_watchdog(tmp_p
         assert app.watchdog.fired == 0
 
 
-async def _wait_for_start_then(app: FlightApp, queue: asyncio.Queue, command: str) -> None:
-    """Put ``command`` on the operator queue once the app waits for start_landing."""
-    while app.log is None or "wait_start" not in [e["kind"]
-                                                    for e in read_events(app.log.dir)]:
-        await asyncio.sleep(0.05)
-    await queue.put(command)
+async def _fly_with_command_at_start(cfg, tmp_path, command: str):
+    """Run the app with ``landing.start = "operator"`` and give it ``command`` on its operator
+    queue once it waits for start_landing; the flight's result."""
+    queue: asyncio.Queue = asyncio.Queue()
+    app = FlightApp(cfg, log_dir=tmp_path, operator_queue=queue)
+
+    async def command_when_waiting() -> None:
+        while app.log is None or "wait_start" not in [e["kind"]
+                                                        for e in read_events(app.log.dir)]:
+            await asyncio.sleep(0.05)
+        await queue.put(command)
+
+    task = asyncio.create_task(command_when_waiting())
+    try:
+        return await asyncio.wait_for(app.run(), 60)
+    finally:
+        task.cancel()
 
 
 @pytest.mark.slow
 async def test_that_an_abort_while_waiting_for_start_lands_instead_of_being_dropped(tmp_path):
     async with in_process_world('landing.start="operator"') as (cfg, follower):
-        queue: asyncio.Queue = asyncio.Queue()
-        app = FlightApp(cfg, log_dir=tmp_path, operator_queue=queue)
-        task = asyncio.create_task(_wait_for_start_then(app, queue, "abort"))
-        result = await asyncio.wait_for(app.run(), 60)
-        task.cancel()
+        result = await _fly_with_command_at_start(cfg, tmp_path, "abort")
         assert result.reason == "operator abort before the landing started: land"
         await _settle(follower, "LAND")
         assert follower.sim.mode.name == "LAND" and "OFFBOARD" not in _modes(follower)
@@ -106,11 +113,7 @@ async def test_that_an_abort_while_waiting_for_start_lands_instead_of_being_drop
 @pytest.mark.slow
 async def test_that_a_kill_while_waiting_for_start_kills_and_does_not_land_after(tmp_path):
     async with in_process_world('landing.start="operator"') as (cfg, follower):
-        queue: asyncio.Queue = asyncio.Queue()
-        app = FlightApp(cfg, log_dir=tmp_path, operator_queue=queue)
-        task = asyncio.create_task(_wait_for_start_then(app, queue, "kill"))
-        result = await asyncio.wait_for(app.run(), 60)
-        task.cancel()
+        result = await _fly_with_command_at_start(cfg, tmp_path, "kill")
         assert result.reason == "operator kill before the landing started"
         await asyncio.sleep(0.5)
         assert not follower.sim.armed and "OFFBOARD" not in _modes(follower)
@@ -122,9 +125,5 @@ async def test_that_a_kill_while_waiting_for_start_kills_and_does_not_land_after
 async def test_that_start_landing_on_the_operator_queue_starts_the_landing(tmp_path):
     async with in_process_world('landing.start="operator"', "landing.max_flight_s=3.0"
                                 ) as (cfg, follower):
-        queue: asyncio.Queue = asyncio.Queue()
-        app = FlightApp(cfg, log_dir=tmp_path, operator_queue=queue)
-        task = asyncio.create_task(_wait_for_start_then(app, queue, "start_landing"))
-        await asyncio.wait_for(app.run(), 60)
-        task.cancel()
+        await _fly_with_command_at_start(cfg, tmp_path, "start_landing")
         assert "OFFBOARD" in _modes(follower)
