@@ -383,11 +383,9 @@ class FlightApp:
     def _operator(self) -> Operator:
         op = Operator.NONE
         for c in self._take_commands():
-            new = _OPERATOR.get(c, Operator.NONE)
             self._event("operator", text=f"operator: {c}")
             # the most severe command of the tick wins
-            if _SEVERITY.index(new) > _SEVERITY.index(op):
-                op = new
+            op = max(op, _OPERATOR.get(c, Operator.NONE), key=_SEVERITY.index)
         return op
 
     async def _control_loop(self) -> None:

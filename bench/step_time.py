@@ -2,12 +2,13 @@
 """Time of one controller step (measure + step) for every estimator × compensator pair.
 
 Prints median and p99 in µs; ``--json`` prints a list of objects with ``estimator``,
-``compensator``, ``median_us``, ``p99_us``. The follower state and the carrier measurements
-come from a recorded-like synthetic flight (follower trailing a circling carrier), so every
-branch of the core (both logic modes, saturations) is exercised. Target: ≤ 100 µs median,
-≤ 300 µs p99 on the project machine. The last two rows are Table 2's "acquisition" rows
-(harmonic estimator, camera-aware acquisition of docs/control.md §9 with its view limit in
-every synchronization step: ``ACQUISITION`` in ``aaal_flight/sim/tables.py``).
+``compensator``, ``variant`` ("" or "acquisition"), ``median_us``, ``p99_us``. The follower
+state and the carrier measurements come from a recorded-like synthetic flight (follower
+trailing a circling carrier), so every branch of the core (both logic modes, saturations) is
+exercised. Target: ≤ 100 µs median, ≤ 300 µs p99 on the project machine. The last two rows
+are Table 2's "acquisition" rows (harmonic estimator, camera-aware acquisition of
+docs/control.md §9 with its view limit in every synchronization step: ``ACQUISITION`` in
+``aaal_flight/sim/tables.py``).
 
     .venv/bin/python bench/step_time.py [--steps 20000] [--json]
 """

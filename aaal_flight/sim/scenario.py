@@ -139,7 +139,7 @@ def _shc_frequency_field() -> str | None:
     return None
 
 
-def known_carrier_frequencies(carrier: Any) -> tuple[float, ...]:
+def known_carrier_frequencies(carrier: CarrierConfig) -> tuple[float, ...]:
     """The harmonics of the pad's acceleration (rad/s) for a periodic carrier, else ().
 
     A circle and a vertical heave move at ``omega_rad_s``; the figure-eight (lemniscate of
