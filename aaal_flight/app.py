@@ -63,9 +63,15 @@ class FlightResult:
     loop_period_p99_ms: float | None = None
     log_failed: str | None = None  # why the flight log stopped writing, if it did
     log_lost_rows: int = 0
+    # the pose source's counters at the end (frames processed/detected/skipped, detections
+    # placed with a held attitude, mocap samples rejected …): the numbers behind "pose lost"
+    source_counters: dict[str, int] = field(default_factory=dict)
 
     def as_dict(self) -> dict[str, Any]:
         return asdict(self)
+
+
+_Q_UNUSED = np.array([1.0, 0.0, 0.0, 0.0])
 
 
 class LoopWatchdog:
@@ -119,7 +125,8 @@ class FlightApp:
         self.history = StateHistory(span_s=2.0)
         self.controller = Controller(cfg.controller)
         self.supervisor = Supervisor(cfg.safety)
-        self.link = VehicleLink(cfg.vehicle, clock=clock, on_state=self._on_telemetry)
+        self.link = VehicleLink(cfg.vehicle, clock=clock, on_position=self._on_position,
+                                on_attitude=self.history.add_attitude)
         self.source: PoseSource = (CameraSource(cfg.camera, self.history, clock)
                                    if cfg.source == "camera"
                                    else MocapSource(cfg.mocap, self.history, clock))
@@ -161,10 +168,9 @@ class FlightApp:
         self._t_not_offboard: float | None = None
 
     # -- telemetry hook (event loop) ------------------------------------------------------
-    def _on_telemetry(self, tel) -> None:
-        if tel.t_position_s is not None:
-            self.history.add(FollowerState(tel.t_position_s, tel.p_enu_m.copy(),
-                                           tel.v_enu_m_s.copy(), tel.q_wxyz.copy()))
+    def _on_position(self, t_s: float, p_enu_m: np.ndarray, v_enu_m_s: np.ndarray) -> None:
+        # the attitude of a position sample is unused: the history keeps its own (add_attitude)
+        self.history.add_position(FollowerState(t_s, p_enu_m, v_enu_m_s, _Q_UNUSED))
 
     def _freeze_hold(self) -> None:
         """Watchdog thread: the loop is silent; ask PX4 to hold (no await, no loop needed)."""
@@ -632,6 +638,9 @@ class FlightApp:
             self._event("external_vision_counters", text="external vision",
                         counters=asdict(self.external_vision.counters))
         self.result.supervisor_actions = dict(self._action_counts)
+        with contextlib.suppress(Exception):
+            self.result.source_counters = {k: int(v) for k, v in self.source.status().items()
+                                           if isinstance(v, (int, bool)) and not k.startswith("t_")}
         if self.watchdog.fired:
             self.result.supervisor_actions["WATCHDOG_HOLD"] = self.watchdog.fired
         if self.log is not None:

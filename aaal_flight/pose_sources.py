@@ -27,7 +27,7 @@ from typing import Literal, Protocol
 
 import numpy as np
 
-from aaal_flight.core.types import TargetMeasurement
+from aaal_flight.core.types import FollowerState, TargetMeasurement
 from aaal_flight.state_history import StateHistory
 from aaal_flight.vision.latest import LatestSlot
 from aaal_flight.vision.world import pad_position_world
@@ -148,6 +148,10 @@ class CameraSourceConfig:
     camera: CameraModel = field(default_factory=CameraModel)
     layout: PadLayout = field(default_factory=PadLayout)
     wait_first_frame_s: float = field(default=5.0, metadata=bounds(0.0, 60.0))
+    # How long a detection waits for the follower telemetry that brackets its capture time, so
+    # the attitude is interpolated there rather than held from up to one attitude period
+    # before (docs/flight-app.md "camera timing"); 0: use what has arrived.
+    state_wait_s: float = field(default=0.03, metadata=bounds(0.0, 0.2))
 
 
 class CameraSource:
@@ -174,6 +178,7 @@ class CameraSource:
         self.detected = 0
         self.skipped = 0
         self.no_state = 0
+        self.state_held = 0  # detections placed with a held attitude (state_wait_s ran out)
         self._last_seq: int | None = None
 
     async def start(self) -> None:
@@ -256,7 +261,7 @@ class CameraSource:
                 self.skipped += seq - self._last_seq - 1
             self._last_seq = seq
             self.t_camera_s = t_img
-            state = self.history.at(t_img)
+            state = self.history.at(t_img)  # the newest attitude is good enough for the ROIs
             if state is None:
                 self.no_state += 1
                 continue
@@ -266,8 +271,23 @@ class CameraSource:
                 continue
             self.detected += 1
             self.t_marker_s = t_img
+            state = await self._state_at(t_img)
+            if state is None:
+                self.no_state += 1
+                continue
             p = pad_position_world(state.p_enu_m, state.q_wxyz, det.p_pad_body_m)
             self._out.append(TargetMeasurement(t_meas_s=t_img, p_enu_m=p))
+
+    async def _state_at(self, t_img: float) -> FollowerState | None:
+        """The follower's state at the capture time, after waiting up to ``state_wait_s`` for
+        the telemetry that brackets it: a held attitude 10–20 ms old tilts the ray to the pad
+        by degrees while the follower is manoeuvring."""
+        t0 = self.clock()
+        while not self.history.covers(t_img) and self.clock() - t0 < self.cfg.state_wait_s:
+            await asyncio.sleep(0.002)
+        if not self.history.covers(t_img):
+            self.state_held += 1
+        return self.history.at(t_img)
 
     def drain(self) -> list[TargetMeasurement]:
         out, self._out = self._out, []
@@ -278,4 +298,4 @@ class CameraSource:
                 "t_marker_s": self.t_marker_s, "frames_processed": self.processed,
                 "frames_detected": self.detected, "frames_skipped": self.skipped,
                 "frames_malformed": self.frames_malformed,
-                "frames_dropped": self._frames.dropped}
+                "frames_dropped": self._frames.dropped, "frames_state_held": self.state_held}

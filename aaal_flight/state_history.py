@@ -11,47 +11,95 @@ from __future__ import annotations
 import bisect
 from collections import deque
 
+import numpy as np
+
 from aaal_flight.core.types import FollowerState
 from mocap.frames import quat_normalize
 
 
 class StateHistory:
-    """Follower states in time order over the last ``span_s`` seconds."""
+    """Follower positions and attitudes in time order over the last ``span_s`` seconds.
+
+    Position/velocity and attitude are two series, each stamped when its own message arrived:
+    PX4 sends LOCAL_POSITION_NED and ATTITUDE_QUATERNION as separate streams at their own
+    rates. Pairing a position sample with "the attitude we had then" stamps that attitude up to
+    one attitude period late; at the tilt rates of a tracking follower (100–300 °/s) 10–20 ms
+    is 2–5°, which a camera 1 m above the pad turns into 4–9 cm of apparent carrier motion
+    per frame, and the estimator into metres per second of apparent carrier velocity
+    (measured in the camera dry run, docs/flight-app.md).
+    """
 
     def __init__(self, span_s: float = 1.0, maxlen: int = 2000) -> None:
         self.span_s = span_s
         self._t: deque[float] = deque(maxlen=maxlen)
-        self._s: deque[FollowerState] = deque(maxlen=maxlen)
+        self._s: deque[FollowerState] = deque(maxlen=maxlen)  # position/velocity samples
+        self._ta: deque[float] = deque(maxlen=maxlen)
+        self._q: deque[np.ndarray] = deque(maxlen=maxlen)  # attitude samples
 
     def __len__(self) -> int:
         return len(self._t)
 
     def add(self, state: FollowerState) -> None:
-        """Append a state; one older than the newest is ignored (telemetry never goes back)."""
-        if self._t and state.t_s <= self._t[-1]:
-            return
-        self._t.append(state.t_s)
-        self._s.append(state)
-        while self._t and self._t[0] < state.t_s - self.span_s:
-            self._t.popleft()
-            self._s.popleft()
+        """Append a whole state (position, velocity and attitude taken together)."""
+        self.add_position(state)
+        self.add_attitude(state.t_s, state.q_wxyz)
+
+    def add_position(self, state: FollowerState) -> None:
+        """Append a position/velocity sample (its attitude is ignored); one older than the
+        newest is ignored (telemetry never goes back)."""
+        _append(self._t, self._s, state.t_s, state, self.span_s)
+
+    def add_attitude(self, t_s: float, q_wxyz: np.ndarray) -> None:
+        """Append an attitude sample (body FLU → world ENU) stamped at its own arrival."""
+        _append(self._ta, self._q, t_s, np.array(q_wxyz, dtype=float), self.span_s)
+
+    def covers(self, t_s: float) -> bool:
+        """True when both series have a sample at or after ``t_s``, so :meth:`at` interpolates
+        both (nothing held or extrapolated)."""
+        return bool(self._t and self._ta and self._t[-1] >= t_s and self._ta[-1] >= t_s)
 
     def at(self, t_s: float) -> FollowerState | None:
         """The state at ``t_s``: linear interpolation of position and velocity, normalized
-        linear interpolation of the attitude; the newest extrapolated by at most 0.1 s with its
-        velocity; ``None`` before the history or when empty."""
-        if not self._t:
+        linear interpolation of the attitude on its own series; the newest position
+        extrapolated by at most 0.1 s with its velocity, the newest attitude held; ``None``
+        before either history or when either is empty."""
+        if not self._t or not self._ta:
             return None
         if t_s >= self._t[-1]:
             s = self._s[-1]
             dt = min(t_s - s.t_s, 0.1)
-            return FollowerState(t_s, s.p_enu_m + dt * s.v_enu_m_s, s.v_enu_m_s, s.q_wxyz)
-        if t_s < self._t[0]:
+            p, v = s.p_enu_m + dt * s.v_enu_m_s, s.v_enu_m_s
+        elif t_s < self._t[0]:
             return None
-        i = bisect.bisect_right(self._t, t_s)
-        a, b = self._s[i - 1], self._s[i]
-        w = (t_s - a.t_s) / (b.t_s - a.t_s)
-        qb = b.q_wxyz if float(a.q_wxyz @ b.q_wxyz) >= 0 else -b.q_wxyz
-        return FollowerState(t_s, (1 - w) * a.p_enu_m + w * b.p_enu_m,
-                             (1 - w) * a.v_enu_m_s + w * b.v_enu_m_s,
-                             quat_normalize((1 - w) * a.q_wxyz + w * qb))
+        else:
+            i = bisect.bisect_right(self._t, t_s)
+            a, b = self._s[i - 1], self._s[i]
+            w = (t_s - a.t_s) / (b.t_s - a.t_s)
+            p = (1 - w) * a.p_enu_m + w * b.p_enu_m
+            v = (1 - w) * a.v_enu_m_s + w * b.v_enu_m_s
+        q = self._attitude_at(t_s)
+        return None if q is None else FollowerState(t_s, p, v, q)
+
+    def _attitude_at(self, t_s: float) -> np.ndarray | None:
+        if t_s >= self._ta[-1]:
+            return self._q[-1]
+        if t_s < self._ta[0]:
+            return None
+        i = bisect.bisect_right(self._ta, t_s)
+        qa, qb = self._q[i - 1], self._q[i]
+        w = (t_s - self._ta[i - 1]) / (self._ta[i] - self._ta[i - 1])
+        if float(qa @ qb) < 0:  # the short arc
+            qb = -qb
+        return quat_normalize((1 - w) * qa + w * qb)
+
+
+def _append(ts: deque[float], xs: deque, t_s: float, x, span_s: float) -> bool:
+    """Append ``(t_s, x)`` unless not newer than the newest; drop what is older than the span."""
+    if ts and t_s <= ts[-1]:
+        return False
+    ts.append(t_s)
+    xs.append(x)
+    while ts and ts[0] < t_s - span_s:
+        ts.popleft()
+        xs.popleft()
+    return True

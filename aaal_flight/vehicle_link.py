@@ -35,6 +35,7 @@ import numpy as np
 from mavsdk.asyncio import ComponentType, Configuration, Mavsdk
 
 from aaal_flight.core.types import FollowerState
+from aaal_flight.vehicle_clock import VehicleClock
 from mocap.frames import ned_to_enu, quat_enu_flu_to_ned_frd, quat_ned_frd_to_enu_flu
 from mocap.tomlconf import bounds, positive
 
@@ -136,11 +137,17 @@ class VehicleLink:
     """One PX4 vehicle over MAVSDK. Use as ``async with VehicleLink(cfg) as link:``."""
 
     def __init__(self, cfg: VehicleLinkConfig, clock: Callable[[], float] = time.monotonic,
-                 on_state: Callable[[Telemetry], None] | None = None) -> None:
+                 on_position: Callable[[float, np.ndarray, np.ndarray], None] | None = None,
+                 on_attitude: Callable[[float, np.ndarray], None] | None = None) -> None:
+        """``on_position(t, p_enu, v_enu)`` and ``on_attitude(t, q_enu_flu)`` are called on
+        every LOCAL_POSITION_NED and ATTITUDE_QUATERNION, each stamped with the vehicle's
+        time_boot_ms mapped onto ``clock`` (the two streams come at their own rates)."""
         self.cfg = cfg
         self.clock = clock
         self.telemetry = Telemetry()
-        self._on_state = on_state
+        self.vehicle_clock = VehicleClock()
+        self._on_position = on_position
+        self._on_attitude = on_attitude
         self._mavsdk: Mavsdk | None = None
         self.system = None
         self._tasks: list[asyncio.Task] = []
@@ -202,23 +209,35 @@ class VehicleLink:
                 await asyncio.wait_for(setter(rate), self.cfg.command_timeout_s)
         t = self.telemetry
 
+        # Position and attitude come raw (mavlink_direct) for their time_boot_ms: the history
+        # a camera image is placed with needs each sample at its estimator time, not at its
+        # arrival (vehicle_clock.py). The values are those MAVSDK's telemetry would give.
+        clock = self.vehicle_clock
+
         async def pos_vel():
-            async for pv in tel.subscribe_position_velocity_ned():
+            async for m in self._direct.subscribe_message("LOCAL_POSITION_NED"):
                 now = self.clock()
-                t.p_enu_m = ned_to_enu(np.array([pv.position.north_m, pv.position.east_m,
-                                                 pv.position.down_m]))
-                t.v_enu_m_s = ned_to_enu(np.array([pv.velocity.north_m_s, pv.velocity.east_m_s,
-                                                   pv.velocity.down_m_s]))
-                t.t_position_s = now
-                if self._on_state is not None:
-                    self._on_state(t)
+                f = json.loads(m.fields_json)
+                p = ned_to_enu(np.array([f["x"], f["y"], f["z"]], dtype=float))
+                v = ned_to_enu(np.array([f["vx"], f["vy"], f["vz"]], dtype=float))
+                if not (np.all(np.isfinite(p)) and np.all(np.isfinite(v))):
+                    continue
+                t.p_enu_m, t.v_enu_m_s, t.t_position_s = p, v, now
+                t_s = clock.to_local(f["time_boot_ms"] / 1000.0, now)
+                if self._on_position is not None:
+                    self._on_position(t_s, p, v)
 
         async def attitude():
-            async for q in tel.subscribe_attitude_quaternion():
-                qq = np.array([q.w, q.x, q.y, q.z])
+            async for m in self._direct.subscribe_message("ATTITUDE_QUATERNION"):
+                now = self.clock()
+                f = json.loads(m.fields_json)
+                qq = np.array([f["q1"], f["q2"], f["q3"], f["q4"]], dtype=float)
                 if np.all(np.isfinite(qq)) and float(qq @ qq) > 0.5:
                     t.q_wxyz = quat_ned_frd_to_enu_flu(qq)
-                    t.t_attitude_s = self.clock()
+                    t.t_attitude_s = now
+                    if self._on_attitude is not None:
+                        self._on_attitude(clock.to_local(f["time_boot_ms"] / 1000.0, now),
+                                          t.q_wxyz)
 
         async def armed():
             async for a in tel.subscribe_armed():

@@ -27,7 +27,6 @@ import socket
 import subprocess
 import sys
 import textwrap
-import threading
 import time
 
 import numpy as np
@@ -41,6 +40,7 @@ from mocap.zenoh_io import loopback_config
 from safety.config import SafetyConfig
 from safety.messages import SupervisorInput
 from safety.supervisor import Supervisor
+from sim_stub.stub_thread import StubThread
 
 PUBLISHER = textwrap.dedent("""
     import math, sys, time
@@ -64,35 +64,6 @@ def _free_tcp() -> int:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
         return s.getsockname()[1]
-
-
-class StubThread:
-    """The stub world in its own thread and event loop (receive times on our clock)."""
-
-    def __init__(self) -> None:
-        self.world = None
-        self._ready = threading.Event()
-        self._stop: asyncio.Event | None = None
-        self._loop: asyncio.AbstractEventLoop | None = None
-        self._thread = threading.Thread(target=lambda: asyncio.run(self._main()), daemon=True)
-
-    async def _main(self) -> None:
-        from sim_stub.mavlink_vehicle import running_stub
-        self._loop = asyncio.get_running_loop()
-        self._stop = asyncio.Event()
-        async with running_stub(vehicles=1) as world:
-            self.world = world
-            self._ready.set()
-            await self._stop.wait()
-
-    def start(self) -> None:
-        self._thread.start()
-        self._ready.wait(20)
-
-    def stop(self) -> None:
-        if self._loop is not None:
-            self._loop.call_soon_threadsafe(self._stop.set)
-        self._thread.join(5)
 
 
 async def measure(rate_hz: float, seconds: float, pose_rate_hz: float) -> dict:

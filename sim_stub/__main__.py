@@ -134,7 +134,7 @@ async def _run(args, cfg) -> dict:
         "name": v.cfg.name, "mode": v.sim.mode.name, "armed": v.sim.armed,
         "crashed": v.sim.crashed, "received": dict(v.recorder.counts),
         "events": [dataclasses.asdict(e) for e in v.sim.events]} for v in world.vehicles],
-        "overruns": world.overruns}
+        "overruns": world.overruns, "dropped_s": round(world.dropped_s, 3)}
 
 
 def run(args) -> int:

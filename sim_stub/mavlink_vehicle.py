@@ -445,7 +445,9 @@ class MavlinkVehicle(asyncio.DatagramProtocol):
         self.send(getattr(self, "_msg_" + name.lower())())
 
     def _boot_ms(self) -> int:
-        return int(self.t_s * 1000) & 0xFFFFFFFF
+        """time_boot_ms of a state message: the time of the physics step whose state it
+        carries, as PX4 stamps its estimator's sample (not the send, which comes later)."""
+        return int(self.sim.t_s * 1000) & 0xFFFFFFFF
 
     def _msg_heartbeat(self) -> M.MAVLink_message:
         s = self.sim
@@ -565,6 +567,10 @@ class StubWorld:
         self._t0 = clock()
         self._sim_t = 0.0
         self.overruns = 0  # ticks where the loop could not keep real time
+        # simulated time skipped on those ticks: while the loop is that far behind, the world
+        # runs in slow motion against the wall clock, which no real vehicle does; a flight
+        # flown through it says little about the app (aaal dry-run warns)
+        self.dropped_s = 0.0
         # Zenoh pose/camera publishing (sim_stub.world_streams.ZenohStreams), if attached
         self.streams = None
 
@@ -649,6 +655,7 @@ class StubWorld:
                 n += 1
                 if n > 20:  # far behind (CPU starved): drop time rather than spiral
                     self.overruns += 1
+                    self.dropped_s += now - self._sim_t
                     self._sim_t = now
                     break
             for v in self.vehicles:

@@ -156,7 +156,9 @@ class ZenohStreams:
             from sim_stub.camera_render import CameraRenderer
             self._renderer = CameraRenderer()
         f, pad = by["follower"], by["pad"]
-        frame = self._renderer.render(now_mono_s, f.p_enu_m, f.q_wxyz, pad.p_enu_m, pad.q_wxyz)
+        # stamped with the poses' time (the last physics step), not the loop's wake-up: the
+        # app places the pad with the follower's attitude at this stamp
+        frame = self._renderer.render(f.t_mono_s, f.p_enu_m, f.q_wxyz, pad.p_enu_m, pad.q_wxyz)
         self._img_pub.put(encode_image(ImageMessage(frame.t_capture_s, self.frames,
                                                     frame.image)))
         self.frames += 1

@@ -7,6 +7,8 @@ import asyncio
 import json
 import sys
 
+STUB_DROPPED_WARN_S = 0.1  # simulated time the stub may skip before a run is flagged
+
 
 def register(subparsers) -> None:
     p = subparsers.add_parser(
@@ -55,6 +57,11 @@ def run(args: argparse.Namespace) -> int:
         print(f"aaal dry-run: {exc}", file=sys.stderr)
         return 3
     flight = res.flight
+    dropped = float(res.stub.get("dropped_s") or 0.0)
+    if dropped > STUB_DROPPED_WARN_S:
+        progress(f"warning: the stub world fell {dropped:.2f} s behind real time "
+                 f"({res.stub.get('overruns')} overruns: this machine is CPU-starved); its "
+                 "vehicles flew in slow motion, so this run says little about the app")
     if not args.no_report and flight.ticks > 0:
         from aaal_flight.report import write_report
         paths = write_report(flight.log_dir)

@@ -37,10 +37,15 @@ def test_that_a_camera_dry_run_lands_through_the_cli_and_prints_json(tmp_path):
         [sys.executable, "-m", "aaal_flight", "dry-run", "--source", "camera", "--estimator",
          "kf", "--omega-rad-s", "0.5", "--log-dir", str(tmp_path), "--json"],
         capture_output=True, text=True, timeout=240)
-    assert out.returncode == 0, out.stderr[-3000:]
+    # the summary (stdout) says why a flight did not land; the progress (stderr) says when
+    assert out.returncode == 0, f"{out.stdout[-3000:]}\n{out.stderr[-2000:]}"
     d = json.loads(out.stdout.strip().splitlines()[-1])
     for key in ("landed", "landing_time_s", "touchdown_error_m", "touchdown_vz_m_s",
                 "max_tilt_deg", "reason"):
         assert key in d
     assert d["landed"] and d["touchdown_error_m"] <= 0.15
+    # detections are placed with the attitude interpolated at their capture time, not held
+    # from before it (held, the carrier-velocity estimate swung by up to 2 m/s: flight-app.md)
+    c = d["source_counters"]
+    assert c["frames_detected"] > 50 and c["frames_state_held"] < 0.5 * c["frames_detected"]
     assert (tmp_path / d["log_dir"].split("/")[-1] / "report" / "top_view.png").exists()
