@@ -148,10 +148,16 @@ class CameraSourceConfig:
     camera: CameraModel = field(default_factory=CameraModel)
     layout: PadLayout = field(default_factory=PadLayout)
     wait_first_frame_s: float = field(default=5.0, metadata=bounds(0.0, 60.0))
-    # How long a detection waits for the follower telemetry that brackets its capture time, so
-    # the attitude is interpolated there rather than held from up to one attitude period
-    # before (docs/flight-app.md "camera timing"); 0: use what has arrived.
+    # How long after its capture time a detection may wait for the follower attitude sample
+    # that follows it, so the attitude is interpolated there rather than held from up to one
+    # attitude period before (docs/flight-app.md "Camera timing"); 0: use what has arrived.
     state_wait_s: float = field(default=0.03, metadata=bounds(0.0, 0.2))
+    # A capture device's delay from exposure to ``cap.read()`` returning, subtracted from the
+    # grab time (its frames carry no portable capture time). Measure it for your camera (a
+    # USB/UVC camera: tens of ms); the vehicle's telemetry is stamped at PX4's estimator time,
+    # so an unknown camera delay now shows whole as attitude error (Zenoh frames carry their
+    # own capture time and ignore this).
+    device_latency_s: float = field(default=0.0, metadata=bounds(0.0, 0.5))
 
 
 class CameraSource:
@@ -178,7 +184,7 @@ class CameraSource:
         self.detected = 0
         self.skipped = 0
         self.no_state = 0
-        self.state_held = 0  # detections placed with a held attitude (state_wait_s ran out)
+        self.state_held = 0  # detections placed with a held attitude (the wait ran out)
         self._last_seq: int | None = None
 
     async def start(self) -> None:
@@ -227,7 +233,8 @@ class CameraSource:
             seq = 0
             while not stop.is_set():
                 ok, img = cap.read()
-                t = self.clock()  # driver timestamps are not portable; grab time is honest
+                # driver timestamps are not portable: the grab time, less the known delay
+                t = self.clock() - self.cfg.device_latency_s
                 if not ok:
                     time.sleep(0.005)
                     continue
@@ -282,8 +289,9 @@ class CameraSource:
         """The follower's state at the capture time, after waiting up to ``state_wait_s`` for
         the telemetry that brackets it: a held attitude 10–20 ms old tilts the ray to the pad
         by degrees while the follower is manoeuvring."""
-        t0 = self.clock()
-        while not self.history.covers(t_img) and self.clock() - t0 < self.cfg.state_wait_s:
+        # the deadline counts from the capture: a frame already late does not wait again
+        deadline = t_img + self.cfg.state_wait_s
+        while not self.history.covers(t_img) and self.clock() < deadline:
             await asyncio.sleep(0.002)
         if not self.history.covers(t_img):
             self.state_held += 1

@@ -35,6 +35,7 @@ class StateHistory:
         self._s: deque[FollowerState] = deque(maxlen=maxlen)  # position/velocity samples
         self._ta: deque[float] = deque(maxlen=maxlen)
         self._q: deque[np.ndarray] = deque(maxlen=maxlen)  # attitude samples
+        self.rejected = 0  # samples not newer than the newest of their series (dropped)
 
     def __len__(self) -> int:
         return len(self._t)
@@ -47,16 +48,19 @@ class StateHistory:
     def add_position(self, state: FollowerState) -> None:
         """Append a position/velocity sample (its attitude is ignored); one older than the
         newest is ignored (telemetry never goes back)."""
-        _append(self._t, self._s, state.t_s, state, self.span_s)
+        if not _append(self._t, self._s, state.t_s, state, self.span_s):
+            self.rejected += 1
 
     def add_attitude(self, t_s: float, q_wxyz: np.ndarray) -> None:
         """Append an attitude sample (body FLU → world ENU) stamped at its own arrival."""
-        _append(self._ta, self._q, t_s, np.array(q_wxyz, dtype=float), self.span_s)
+        if not _append(self._ta, self._q, t_s, np.array(q_wxyz, dtype=float), self.span_s):
+            self.rejected += 1
 
     def covers(self, t_s: float) -> bool:
-        """True when both series have a sample at or after ``t_s``, so :meth:`at` interpolates
-        both (nothing held or extrapolated)."""
-        return bool(self._t and self._ta and self._t[-1] >= t_s and self._ta[-1] >= t_s)
+        """True when the attitude series has a sample at or after ``t_s``, so :meth:`at`
+        interpolates the attitude rather than hold it (a position past the newest sample is
+        extrapolated with its velocity, which is accurate over a few tens of ms)."""
+        return bool(self._ta and self._ta[-1] >= t_s)
 
     def at(self, t_s: float) -> FollowerState | None:
         """The state at ``t_s``: linear interpolation of position and velocity, normalized

@@ -146,6 +146,7 @@ class VehicleLink:
         self.clock = clock
         self.telemetry = Telemetry()
         self.vehicle_clock = VehicleClock()
+        self.telemetry_malformed = 0  # raw position/attitude messages that did not parse
         self._on_position = on_position
         self._on_attitude = on_attitude
         self._mavsdk: Mavsdk | None = None
@@ -214,30 +215,51 @@ class VehicleLink:
         # arrival (vehicle_clock.py). The values are those MAVSDK's telemetry would give.
         clock = self.vehicle_clock
 
+        def fields(m, names: tuple[str, ...]) -> list[float] | None:
+            """The named fields of a raw message from the autopilot, or None (counted) when it
+            comes from another component or does not parse: one bad message must not end the
+            stream (a dead telemetry task would only show as TELEMETRY_LOST, with no why)."""
+            if m.component_id not in (0, 1):  # 1: MAV_COMP_ID_AUTOPILOT1
+                return None
+            try:
+                f = json.loads(m.fields_json)
+                # a NaN field may come as null: it stays NaN (the checks below see it)
+                return [math.nan if f[k] is None else float(f[k]) for k in names]
+            except (ValueError, TypeError, KeyError) as exc:
+                self.telemetry_malformed += 1
+                if self.telemetry_malformed == 1:
+                    _log.warning("malformed %s from the vehicle (%s): %.200s", m.message_name,
+                                 exc, m.fields_json)
+                return None
+
         async def pos_vel():
+            names = ("time_boot_ms", "x", "y", "z", "vx", "vy", "vz")
             async for m in self._direct.subscribe_message("LOCAL_POSITION_NED"):
                 now = self.clock()
-                f = json.loads(m.fields_json)
-                p = ned_to_enu(np.array([f["x"], f["y"], f["z"]], dtype=float))
-                v = ned_to_enu(np.array([f["vx"], f["vy"], f["vz"]], dtype=float))
-                if not (np.all(np.isfinite(p)) and np.all(np.isfinite(v))):
+                f = fields(m, names)
+                if f is None:
                     continue
+                p = ned_to_enu(np.array(f[1:4]))
+                v = ned_to_enu(np.array(f[4:7]))
+                # a NaN state reaches the supervisor at once (STATE_INVALID), as MAVSDK's did
                 t.p_enu_m, t.v_enu_m_s, t.t_position_s = p, v, now
-                t_s = clock.to_local(f["time_boot_ms"] / 1000.0, now)
-                if self._on_position is not None:
-                    self._on_position(t_s, p, v)
+                if np.all(np.isfinite(p)) and np.all(np.isfinite(v)) \
+                        and self._on_position is not None:
+                    self._on_position(clock.to_local(f[0] / 1000.0, now), p, v)
 
         async def attitude():
+            names = ("time_boot_ms", "q1", "q2", "q3", "q4")
             async for m in self._direct.subscribe_message("ATTITUDE_QUATERNION"):
                 now = self.clock()
-                f = json.loads(m.fields_json)
-                qq = np.array([f["q1"], f["q2"], f["q3"], f["q4"]], dtype=float)
+                f = fields(m, names)
+                if f is None:
+                    continue
+                qq = np.array(f[1:5])
                 if np.all(np.isfinite(qq)) and float(qq @ qq) > 0.5:
                     t.q_wxyz = quat_ned_frd_to_enu_flu(qq)
                     t.t_attitude_s = now
                     if self._on_attitude is not None:
-                        self._on_attitude(clock.to_local(f["time_boot_ms"] / 1000.0, now),
-                                          t.q_wxyz)
+                        self._on_attitude(clock.to_local(f[0] / 1000.0, now), t.q_wxyz)
 
         async def armed():
             async for a in tel.subscribe_armed():

@@ -59,9 +59,9 @@ def run(args: argparse.Namespace) -> int:
     flight = res.flight
     dropped = float(res.stub.get("dropped_s") or 0.0)
     if dropped > STUB_DROPPED_WARN_S:
-        progress(f"warning: the stub world fell {dropped:.2f} s behind real time "
+        progress(f"warning: the stub world skipped {dropped:.2f} s of simulated time "
                  f"({res.stub.get('overruns')} overruns: this machine is CPU-starved); its "
-                 "vehicles flew in slow motion, so this run says little about the app")
+                 "vehicles fell behind the app's clock, so this run says little about the app")
     if not args.no_report and flight.ticks > 0:
         from aaal_flight.report import write_report
         paths = write_report(flight.log_dir)

@@ -47,5 +47,5 @@ def test_that_a_camera_dry_run_lands_through_the_cli_and_prints_json(tmp_path):
     # detections are placed with the attitude interpolated at their capture time, not held
     # from before it (held, the carrier-velocity estimate swung by up to 2 m/s: flight-app.md)
     c = d["source_counters"]
-    assert c["frames_detected"] > 50 and c["frames_state_held"] < 0.5 * c["frames_detected"]
+    assert c["frames_detected"] > 50 and c["frames_state_held"] < 0.1 * c["frames_detected"]
     assert (tmp_path / d["log_dir"].split("/")[-1] / "report" / "top_view.png").exists()
