@@ -62,6 +62,9 @@ class DryRunOptions:
     log_dir: str = "logs"
     mocap_rate_hz: float = 120.0
     camera_rate_hz: float = 30.0
+    # each frame reaches the app this long after its capture, as from a real camera and
+    # driver (the benchmark's table 2 camera: 50 ms)
+    camera_latency_s: float = 0.05
     settle_after_ramp_s: float = 1.0
     timeout_s: float = 150.0
 
@@ -105,12 +108,14 @@ class StubProcess:
     """``python -m sim_stub run`` in a child process, stopped with SIGINT (then SIGKILL)."""
 
     def __init__(self, base_port: int, zenoh_port: int, mocap_rate_hz: float,
-                 camera_rate_hz: float, max_duration_s: float = 600.0) -> None:
+                 camera_rate_hz: float, max_duration_s: float = 600.0,
+                 camera_latency_s: float = 0.0) -> None:
         self.args = [sys.executable, "-m", "sim_stub", "run", "--vehicles", "2",
                      "--duration", f"{max_duration_s:g}",
                      "--base-port", str(base_port), "--zenoh", "peer",
                      "--zenoh-listen", str(zenoh_port), "--mocap-rate", f"{mocap_rate_hz:g}",
-                     "--camera-rate", f"{camera_rate_hz:g}", "--json"]
+                     "--camera-rate", f"{camera_rate_hz:g}",
+                     "--camera-latency-ms", f"{camera_latency_s * 1e3:g}", "--json"]
         self.proc: subprocess.Popen | None = None
         self.info: dict = {}
         self.final: dict = {}
@@ -186,7 +191,8 @@ async def dry_run(opts: DryRunOptions, progress: Callable[[str], None] = lambda 
     cfg = flight_config(opts, base_port, zenoh_port)  # config errors before anything starts
     stub = StubProcess(base_port, zenoh_port, opts.mocap_rate_hz,
                        opts.camera_rate_hz if opts.source == "camera" else 0.0,
-                       max_duration_s=opts.timeout_s + 120.0)
+                       max_duration_s=opts.timeout_s + 120.0,
+                       camera_latency_s=opts.camera_latency_s)
     progress(f"starting the stub world (MAVLink {base_port}/{base_port + 1}, "
              f"Zenoh tcp/127.0.0.1:{zenoh_port})")
     signals = FlightSignals()

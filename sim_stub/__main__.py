@@ -57,6 +57,8 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--mocap-att-noise-rad", type=float, default=0.0)
     r.add_argument("--mocap-dropout", type=float, default=0.0, help="probability per sample")
     r.add_argument("--camera-rate", type=float, default=0.0, help="rendered frames, Hz (0: off)")
+    r.add_argument("--camera-latency-ms", type=float, default=0.0,
+                   help="capture → publication of each frame (it keeps its capture time)")
     r.add_argument("--json", action="store_true", help="print start-up and final stats as JSON")
     r.set_defaults(func=run)
     lat = sub.add_parser("latency", help="measure MAVSDK set_attitude → stub receive latency")
@@ -84,7 +86,8 @@ def _stub_config(args):
                                position_noise_m=args.mocap_noise_m,
                                attitude_noise_rad=args.mocap_att_noise_rad,
                                dropout_prob=args.mocap_dropout),
-        camera=CameraStreamConfig(rate_hz=args.camera_rate))
+        camera=CameraStreamConfig(rate_hz=args.camera_rate,
+                                  latency_s=args.camera_latency_ms / 1e3))
 
 
 async def _run(args, cfg) -> dict:

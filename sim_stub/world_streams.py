@@ -40,6 +40,9 @@ class CameraStreamConfig:
 
     rate_hz: float = field(default=0.0, metadata=bounds(0.0, 120.0))
     name: str = "follower"
+    # capture → publication: a real camera, its driver and the detector's queue deliver each
+    # frame tens of ms after its exposure; the frame still carries its capture time
+    latency_s: float = field(default=0.0, metadata=bounds(0.0, 0.5))
 
 
 @dataclass(frozen=True)
@@ -129,6 +132,7 @@ class ZenohStreams:
         self._img_pub = None
         self._next_frame_s = -math.inf
         self.frames = 0
+        self._frames_due: deque[tuple[float, bytes]] = deque()  # (publish at, encoded frame)
         if self.camera.rate_hz > 0:
             from mocap.image import image_key
             self._img_pub = session.declare_publisher(image_key(self.camera.name))
@@ -145,6 +149,8 @@ class ZenohStreams:
                                      now_mono_s) if math.isfinite(self._next_frame_s) \
                 else now_mono_s + 1.0 / self.camera.rate_hz
             self._frame(now_mono_s, poses)
+        while self._frames_due and self._frames_due[0][0] <= now_mono_s:
+            self._img_pub.put(self._frames_due.popleft()[1])
 
     def _frame(self, now_mono_s: float, poses: list[TruePose]) -> None:
         by = {p.body: p for p in poses}
@@ -159,8 +165,9 @@ class ZenohStreams:
         # stamped with the poses' time (the last physics step), not the loop's wake-up: the
         # app places the pad with the follower's attitude at this stamp
         frame = self._renderer.render(f.t_mono_s, f.p_enu_m, f.q_wxyz, pad.p_enu_m, pad.q_wxyz)
-        self._img_pub.put(encode_image(ImageMessage(frame.t_capture_s, self.frames,
-                                                    frame.image)))
+        self._frames_due.append((frame.t_capture_s + self.camera.latency_s,
+                                 encode_image(ImageMessage(frame.t_capture_s, self.frames,
+                                                           frame.image))))
         self.frames += 1
 
     def close(self) -> None:

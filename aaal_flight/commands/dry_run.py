@@ -27,6 +27,9 @@ def register(subparsers) -> None:
     p.add_argument("--omega-rad-s", type=float, default=0.6,
                    help="carrier angular rate (default 0.6, the thesis' arena value)")
     p.add_argument("--radius-m", type=float, default=1.0)
+    p.add_argument("--camera-latency-ms", type=float, default=50.0,
+                   help="camera source: each frame reaches the app this long after its "
+                        "capture (default 50, like a real camera and driver)")
     p.add_argument("--config", default=None, help="flight config TOML (default configs/"
                    "dry_run.toml)")
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
@@ -45,6 +48,7 @@ def run(args: argparse.Namespace) -> int:
     opts = DryRunOptions(source=args.source, estimator=args.estimator,
                          compensator=args.compensator, trajectory=args.trajectory,
                          omega_rad_s=args.omega_rad_s, radius_m=args.radius_m,
+                         camera_latency_s=args.camera_latency_ms / 1e3,
                          config=args.config or str(DEFAULT_CONFIG),
                          overrides=tuple(args.overrides), log_dir=args.log_dir)
 

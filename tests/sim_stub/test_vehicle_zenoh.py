@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import asyncio
 import threading
+import time
 
 import numpy as np
 import pytest
@@ -103,3 +104,38 @@ async def test_that_true_poses_and_frames_arrive_on_zenoh():
             s.undeclare()
         sub_session.close()
         pub_session.close()
+
+
+async def test_that_frames_are_published_their_latency_after_capture_and_keep_its_time():
+    port = _free_tcp_port()
+    pub_session = open_session(loopback_config(listen_port=port))
+    sub_session = open_session(loopback_config(connect_ports=[port]))
+    arrivals: list[tuple[float, float]] = []  # (capture time carried, receive time)
+    lock = threading.Lock()
+
+    def on_frame(sample):
+        msg = decode_image(bytes(sample.payload.to_bytes()))
+        with lock:
+            arrivals.append((msg.t_capture_s, time.monotonic()))
+
+    sub = sub_session.declare_subscriber(image_key("follower"), on_frame)
+    try:
+        async with running_stub(vehicles=2) as world:
+            world.streams = ZenohStreams(pub_session, ["follower", "pad"],
+                                         PoseStreamConfig(rate_hz=0.0),
+                                         CameraStreamConfig(rate_hz=10.0, latency_s=0.1))
+            await wait_for(lambda: len(arrivals) >= 5, 10.0, "frames")
+            world.streams.close()
+            world.streams = None
+            await asyncio.sleep(0)
+    finally:
+        sub.undeclare()
+        sub_session.close()
+        pub_session.close()
+    with lock:
+        ages = [r - c for c, r in arrivals]
+        captures = [c for c, _ in arrivals]
+    # never earlier than the latency (a lower bound: a busy machine only adds to it) …
+    assert min(ages) >= 0.1 - 1e-3
+    # … and each frame still carries its own capture time, 0.1 s apart at 10 Hz
+    assert np.allclose(np.diff(captures), 0.1, atol=0.011)
