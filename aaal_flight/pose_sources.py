@@ -286,9 +286,9 @@ class CameraSource:
             self._out.append(TargetMeasurement(t_meas_s=t_img, p_enu_m=p))
 
     async def _state_at(self, t_img: float) -> FollowerState | None:
-        """The follower's state at the capture time, after waiting up to ``state_wait_s`` for
-        the telemetry that brackets it: a held attitude 10–20 ms old tilts the ray to the pad
-        by degrees while the follower is manoeuvring."""
+        """The follower's state at the capture time, after waiting (until ``state_wait_s``
+        after the capture) for the attitude sample that follows it: a held attitude 10–20 ms
+        old tilts the ray to the pad by degrees while the follower is manoeuvring."""
         # the deadline counts from the capture: a frame already late does not wait again
         deadline = t_img + self.cfg.state_wait_s
         while not self.history.covers(t_img) and self.clock() < deadline:
@@ -306,4 +306,5 @@ class CameraSource:
                 "t_marker_s": self.t_marker_s, "frames_processed": self.processed,
                 "frames_detected": self.detected, "frames_skipped": self.skipped,
                 "frames_malformed": self.frames_malformed,
-                "frames_dropped": self._frames.dropped, "frames_state_held": self.state_held}
+                "frames_dropped": self._frames.dropped, "frames_state_held": self.state_held,
+                "history_rejected": self.history.rejected}

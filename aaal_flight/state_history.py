@@ -20,12 +20,13 @@ from mocap.frames import quat_normalize
 class StateHistory:
     """Follower positions and attitudes in time order over the last ``span_s`` seconds.
 
-    Position/velocity and attitude are two series, each stamped when its own message arrived:
-    PX4 sends LOCAL_POSITION_NED and ATTITUDE_QUATERNION as separate streams at their own
-    rates. Pairing a position sample with "the attitude we had then" stamps that attitude up to
-    one attitude period late; at the tilt rates of a tracking follower (100–300 °/s) 10–20 ms
-    is 2–5°, which a camera 1 m above the pad turns into 4–9 cm of apparent carrier motion
-    per frame, and the estimator into metres per second of apparent carrier velocity
+    Position/velocity and attitude are two series, each sample with its own time (the app
+    gives PX4's ``time_boot_ms`` mapped onto its clock, ``vehicle_clock.py``): PX4 sends
+    LOCAL_POSITION_NED and ATTITUDE_QUATERNION as separate streams, out of phase. Pairing a
+    position sample with "the attitude we had then" stamps that attitude up to one attitude
+    period late; at the tilt rates of a tracking follower (100–300 °/s) 10–20 ms is 2–5°,
+    which a camera 1 m above the pad turns into 4–9 cm of apparent carrier motion per frame,
+    and the estimator into metres per second of apparent carrier velocity
     (measured in the camera dry run, docs/flight-app.md).
     """
 
@@ -52,7 +53,7 @@ class StateHistory:
             self.rejected += 1
 
     def add_attitude(self, t_s: float, q_wxyz: np.ndarray) -> None:
-        """Append an attitude sample (body FLU → world ENU) stamped at its own arrival."""
+        """Append an attitude sample (body FLU → world ENU) with its own time."""
         if not _append(self._ta, self._q, t_s, np.array(q_wxyz, dtype=float), self.span_s):
             self.rejected += 1
 
