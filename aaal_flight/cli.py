@@ -13,7 +13,7 @@ import importlib
 import logging
 import sys
 
-from mocap.tomlconf import ConfigError
+from mocap.base.tomlconf import ConfigError
 
 # name → module; keep sorted by name.
 COMMANDS: dict[str, str] = {

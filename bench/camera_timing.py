@@ -31,7 +31,7 @@ from pathlib import Path
 
 import numpy as np
 
-from aaal_flight.flight_log import read_ticks
+from aaal_flight.log.writer import read_ticks
 
 
 def _start(log_dir: Path, omega: float, sets: list[str]) -> subprocess.Popen:

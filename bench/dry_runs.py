@@ -3,7 +3,7 @@
 
 Rows: mocap source at ω = 0.6 and 1.0 rad/s with each of PO, SHC and AHC (KF estimator), and the
 camera source at ω = 0.5 rad/s with the KF (SHC). Each row is flown ``--repeat`` times over real
-MAVLink + Zenoh against the stub world (``aaal_flight.dry_run``), one after the other.
+MAVLink + Zenoh against the stub world (``aaal_flight.harness.dry_run``), one after the other.
 
     .venv/bin/python bench/dry_runs.py [--repeat 3] [--json]
 
@@ -19,7 +19,7 @@ import json
 import sys
 import tempfile
 
-from aaal_flight.dry_run import DryRunOptions, dry_run
+from aaal_flight.harness.dry_run import DryRunOptions, dry_run
 
 ROWS = [("mocap", "po", 0.6), ("mocap", "shc", 0.6), ("mocap", "ahc", 0.6),
         ("mocap", "po", 1.0), ("mocap", "shc", 1.0), ("mocap", "ahc", 1.0),

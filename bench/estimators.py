@@ -27,7 +27,7 @@ from aaal_flight.estimation.aise import AISE, AISEConfig  # noqa: E402
 from aaal_flight.estimation.kf import KalmanFilter, KFConfig  # noqa: E402
 from aaal_flight.estimation.motion_kf import MotionKF, MotionKFConfig  # noqa: E402
 from aaal_flight.estimation.passthrough import Passthrough  # noqa: E402
-from tests.estimation.harmonic import closed_loop_lag, harmonic_figures  # noqa: E402
+from tests.aaal_flight.estimation.harmonic import closed_loop_lag, harmonic_figures  # noqa: E402
 
 MAKERS = {
     "kf": lambda: KalmanFilter(KFConfig()),

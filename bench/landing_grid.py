@@ -24,7 +24,7 @@ from aaal_flight.sim.runner import SimResult, run_landing  # noqa: E402
 from aaal_flight.sim.scenario import ScenarioConfig, scenario_from_table  # noqa: E402
 from aaal_flight.sim.sweep import default_jobs, progress_bar  # noqa: E402
 from aaal_flight.sim.tables import TABLES, TableRow  # noqa: E402
-from mocap.tomlconf import apply_overrides, read_toml  # noqa: E402
+from mocap.base.tomlconf import apply_overrides, read_toml  # noqa: E402
 
 DEFAULT_ROWS = ("HARMONIC+SHC (acquisition)", "HARMONIC+AHC (acquisition)")
 

@@ -33,10 +33,10 @@ import numpy as np
 
 from aaal_flight.core.config import CompensatorConfig, ControllerConfig, EstimatorConfig
 from aaal_flight.core.controller import Controller
-from aaal_flight.pose_sources import MocapSource, MocapSourceConfig
-from aaal_flight.state_history import StateHistory
-from aaal_flight.vehicle_link import VehicleLink, VehicleLinkConfig
-from mocap.zenoh_io import loopback_config
+from aaal_flight.edges.pose_sources import MocapSource, MocapSourceConfig
+from aaal_flight.edges.state_history import StateHistory
+from aaal_flight.edges.vehicle_link import VehicleLink, VehicleLinkConfig
+from mocap.streams.zenoh_io import loopback_config
 from safety.config import SafetyConfig
 from safety.messages import SupervisorInput
 from safety.supervisor import Supervisor
@@ -44,7 +44,7 @@ from sim_stub.stub_thread import StubThread
 
 PUBLISHER = textwrap.dedent("""
     import math, sys, time
-    from mocap.zenoh_io import PosePublisher, loopback_config, open_session
+    from mocap.streams.zenoh_io import PosePublisher, loopback_config, open_session
     s = open_session(loopback_config(listen_port=int(sys.argv[1])))
     pub = PosePublisher(s, "pad")
     rate, t_end = float(sys.argv[2]), time.monotonic() + float(sys.argv[3])

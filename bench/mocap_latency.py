@@ -25,7 +25,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import numpy as np  # noqa: E402
 
-from mocap.zenoh_io import PosePublisher, PoseSubscriber, loopback_config, open_session  # noqa: E402
+from mocap.streams.zenoh_io import PosePublisher, PoseSubscriber, loopback_config, open_session  # noqa: E402
 
 BODIES = ("follower", "carrier")
 

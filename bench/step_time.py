@@ -27,7 +27,7 @@ from aaal_flight.core.config import CompensatorConfig, ControllerConfig, Estimat
 from aaal_flight.core.controller import Controller
 from aaal_flight.core.types import FollowerState, TargetMeasurement
 from aaal_flight.sim.tables import ACQUISITION
-from mocap.tomlconf import apply_overrides, build
+from mocap.base.tomlconf import apply_overrides, build
 
 ESTIMATORS = ("ideal", "kf", "aise", "ca", "harmonic")
 COMPENSATORS = ("po", "shc", "ahc")

@@ -30,8 +30,8 @@ import numpy as np
 
 from aaal_flight.vision.detector import PadDetector
 from aaal_flight.vision.world import pad_position_world
-from mocap.frames import quat_multiply, quat_to_rotmat
-from mocap.pad import CameraModel, PadLayout
+from mocap.base.frames import quat_multiply, quat_to_rotmat
+from mocap.scene.pad import CameraModel, PadLayout
 from sim_stub.camera_render import CameraRenderer, RenderEffects, camera_pose_world
 
 DISTANCES_M = (0.1, 0.15, 0.2, 0.3, 0.5, 0.75, 1.0, 1.5, 2.0, 2.5, 3.0)

@@ -7,7 +7,7 @@ angle. The swing is stored as its rotation vector ``τ = α·u`` (u horizontal, 
 "tilt ≤ θ_max" is the disc |τ| ≤ θ_max and a rate limit is a step of bounded length in τ:
 moving from a point of the disc toward another one along a straight line never leaves it.
 
-Small quaternion helpers live here rather than in ``mocap/frames.py`` because ``safety/``
+Small quaternion helpers live here rather than in ``mocap/base/frames.py`` because ``safety/``
 may import nothing else of ours; they work on plain floats for speed.
 """
 

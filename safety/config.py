@@ -1,7 +1,7 @@
 """Supervisor configuration: one frozen dataclass per section, units in the names.
 
-Bounds are in the field metadata with the same keys as ``mocap.tomlconf.bounds()`` (this
-package may not import ``mocap``), so ``mocap.tomlconf.build(SafetyConfig, table)`` loads a
+Bounds are in the field metadata with the same keys as ``mocap.base.tomlconf.bounds()`` (this
+package may not import ``mocap``), so ``mocap.base.tomlconf.build(SafetyConfig, table)`` loads a
 ``[safety]`` TOML table and refuses unknown keys and out-of-range values. Cross-field
 contradictions (an abort age shorter than its coast age, T_min above T_max, ...) are refused
 in ``__post_init__``; checks that need the flight (fence vs. start, thrust headroom vs. the
@@ -17,7 +17,7 @@ from typing import Any, Literal
 
 def _b(lo: float | None = None, hi: float | None = None, *, lo_open: bool = False,
        hi_open: bool = False) -> dict[str, Any]:
-    # Same keys as mocap.tomlconf.bounds(); duplicated because safety/ imports nothing of ours.
+    # Same keys as mocap.base.tomlconf.bounds(); duplicated because safety/ imports nothing of ours.
     return {"lo": lo, "hi": hi, "lo_open": lo_open, "hi_open": hi_open}
 
 

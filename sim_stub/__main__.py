@@ -99,7 +99,7 @@ async def _run(args, cfg) -> dict:
     await world.start()
     try:
         if args.zenoh != "off":
-            from mocap.zenoh_io import ZenohConfig, loopback_config, open_session
+            from mocap.streams.zenoh_io import ZenohConfig, loopback_config, open_session
             zcfg = (loopback_config(listen_port=args.zenoh_listen,
                                     connect_ports=args.zenoh_connect)
                     if args.zenoh_listen is not None or args.zenoh_connect else ZenohConfig())
@@ -141,7 +141,7 @@ async def _run(args, cfg) -> dict:
 
 
 def run(args) -> int:
-    from mocap.tomlconf import ConfigError
+    from mocap.base.tomlconf import ConfigError
     try:
         cfg = _stub_config(args)
     except (ConfigError, ValueError, OSError) as exc:

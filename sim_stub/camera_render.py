@@ -8,7 +8,8 @@ motion blur and sensor noise. A mip-map of the texture (box-filtered halvings) i
 texel is never larger than the pixel footprint on the nearest part of the plane, which keeps
 marker edges free of aliasing from 3 m down to 0.1 m.
 
-Frames follow ``mocap/pad.py``: world ENU, body FLU, camera OpenCV (x right, y down, z forward),
+Frames follow ``mocap/scene/pad.py``: world ENU, body FLU, camera OpenCV (x right, y down, z
+forward),
 pad frame z up out of its face. This module makes images; detecting them is the app's job.
 """
 
@@ -20,9 +21,9 @@ from dataclasses import dataclass, field
 import cv2
 import numpy as np
 
-from mocap.frames import quat_normalize, quat_to_rotmat
-from mocap.pad import PAD_TEXEL_M, CameraModel, PadLayout, pad_image
-from mocap.tomlconf import bounds
+from mocap.base.frames import quat_normalize, quat_to_rotmat
+from mocap.base.tomlconf import bounds
+from mocap.scene.pad import PAD_TEXEL_M, CameraModel, PadLayout, pad_image
 
 _MIN_DEPTH_M = 1e-3
 

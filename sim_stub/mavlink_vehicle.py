@@ -6,7 +6,7 @@ sends to the port its ground side listens on, as PX4 SITL does: MAVSDK connects 
 steps all vehicles together in real time (so the follower can rest on the carrier's moving pad)
 and sends each vehicle's telemetry at its rates.
 
-Conversions NED/FRD ↔ ENU/FLU go through :mod:`mocap.frames` only; inside, everything is the
+Conversions NED/FRD ↔ ENU/FLU go through :mod:`mocap.base.frames` only; inside, everything is the
 project's ENU/FLU SI. Times recorded for tests (:class:`Recorder`) are ``time.monotonic()`` at
 receipt, the same clock the app and MAVSDK callers read, so latencies can be measured.
 
@@ -31,7 +31,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
-from mocap.frames import (
+from mocap.base.frames import (
     enu_to_ned,
     flu_to_frd,
     ned_to_enu,
@@ -40,7 +40,7 @@ from mocap.frames import (
     yaw_enu_to_ned,
     yaw_ned_to_enu,
 )
-from mocap.tomlconf import bounds, positive
+from mocap.base.tomlconf import bounds, positive
 from sim_stub.params import ParamError, ParamStore, decode_value, encode_value
 from sim_stub.position_controller import PositionSetpoint
 from sim_stub.px4_modes import (

@@ -15,7 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from mocap.frames import rotmat_to_quat
+from mocap.base.frames import rotmat_to_quat
 
 G_M_S2 = 9.80665
 

@@ -26,7 +26,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from mocap.frames import quat_from_yaw, quat_to_rotmat
+from mocap.base.frames import quat_from_yaw, quat_to_rotmat
 from sim_stub.params import ParamStore
 from sim_stub.position_controller import (
     PositionController,

@@ -29,8 +29,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from mocap.frames import quat_multiply, quat_normalize
-from mocap.tomlconf import bounds, positive
+from mocap.base.frames import quat_multiply, quat_normalize
+from mocap.base.tomlconf import bounds, positive
 
 G_M_S2 = 9.81
 

@@ -20,7 +20,7 @@
     latency_s = 0.008
     position_noise_m = 0.001
 
-Loaded with :func:`mocap.tomlconf.load` (unknown keys and out-of-range values are refused with
+Loaded with :func:`mocap.base.tomlconf.load` (unknown keys and out-of-range values are refused with
 the file, the key and what was expected). ``aaal-stub run --config FILE [--set KEY=VALUE]``.
 """
 
@@ -29,7 +29,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from mocap.tomlconf import bounds, load
+from mocap.base.tomlconf import bounds, load
 from sim_stub.mavlink_vehicle import StubVehicleConfig, default_configs
 from sim_stub.world_streams import CameraStreamConfig, PoseStreamConfig
 

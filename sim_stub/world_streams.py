@@ -3,10 +3,11 @@ and the follower camera's rendered frames, so the app's mocap and camera sources
 
 Poses: each vehicle under its name (``follower``, ``carrier``) and, when there is a carrier,
 its pad (``pad``: centre of the pad's top surface, level, with the carrier's heading), on
-``aaal/mocap/<body>/pose`` through :class:`mocap.zenoh_io.PosePublisher`. The mocap imperfections
+``aaal/mocap/<body>/pose`` through :class:`mocap.streams.zenoh_io.PosePublisher`. The mocap
+imperfections
 are configurable: rate, latency (a sample is published ``latency_s`` after its capture time),
 position/attitude noise and random dropouts. Frames: :class:`sim_stub.camera_render.CameraRenderer`
-from the true follower and pad poses, on ``aaal/camera/follower/image`` (``mocap.image``).
+from the true follower and pad poses, on ``aaal/camera/follower/image`` (``mocap.streams.image``).
 Capture times are ``time.monotonic()`` seconds, the clock every process on the machine shares.
 """
 
@@ -18,8 +19,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from mocap.frames import quat_from_yaw, quat_multiply, quat_normalize
-from mocap.tomlconf import bounds
+from mocap.base.frames import quat_from_yaw, quat_multiply, quat_normalize
+from mocap.base.tomlconf import bounds
 
 
 @dataclass(frozen=True)
@@ -121,7 +122,7 @@ class ZenohStreams:
 
     def __init__(self, session, bodies: list[str], poses: PoseStreamConfig,
                  camera: CameraStreamConfig | None = None, renderer=None) -> None:
-        from mocap.zenoh_io import PosePublisher  # zenoh only when the streams are used
+        from mocap.streams.zenoh_io import PosePublisher  # zenoh only when the streams are used
 
         self._session = session
         self.sampler = PoseSampler(poses)
@@ -134,7 +135,7 @@ class ZenohStreams:
         self.frames = 0
         self._frames_due: deque[tuple[float, bytes]] = deque()  # (publish at, encoded frame)
         if self.camera.rate_hz > 0:
-            from mocap.image import image_key
+            from mocap.streams.image import image_key
             self._img_pub = session.declare_publisher(image_key(self.camera.name))
 
     def tick(self, now_mono_s: float, poses: list[TruePose]) -> None:
@@ -156,7 +157,7 @@ class ZenohStreams:
         by = {p.body: p for p in poses}
         if "follower" not in by or "pad" not in by:
             return
-        from mocap.image import ImageMessage, encode_image
+        from mocap.streams.image import ImageMessage, encode_image
 
         if self._renderer is None:
             from sim_stub.camera_render import CameraRenderer

@@ -64,7 +64,7 @@ def register(subparsers) -> None:
 
 
 def trajectory_from_args(args: argparse.Namespace):
-    from mocap.trajectory import CarrierConfig
+    from mocap.scene.trajectory import CarrierConfig
     return CarrierConfig(
         kind=KINDS[args.trajectory],
         center_enu_m=(float(args.center_m[0]), float(args.center_m[1]), float(args.altitude_m)),
@@ -74,8 +74,8 @@ def trajectory_from_args(args: argparse.Namespace):
 
 
 def flight_config_from_args(args: argparse.Namespace):
-    from aaal_flight.carrier_flight import CarrierFlightConfig
-    from mocap.tomlconf import apply_overrides, build, read_toml
+    from aaal_flight.carrier.flight import CarrierFlightConfig
+    from mocap.base.tomlconf import apply_overrides, build, read_toml
     source = args.config or "--set"
     table = read_toml(args.config) if args.config else {}
     table = table.get("carrier_flight", table)
@@ -86,7 +86,7 @@ def flight_config_from_args(args: argparse.Namespace):
 def _ground_from_args(path: str):
     from aaal_flight.ground.config import GroundLinkConfig
     from aaal_flight.ground.link import GroundLink
-    from mocap.tomlconf import build, read_toml
+    from mocap.base.tomlconf import build, read_toml
     table = read_toml(path)
     return GroundLink(build(GroundLinkConfig, table.get("ground", table), source=path))
 
@@ -113,7 +113,7 @@ def _exit_code(outcome: str) -> int:
 
 
 def run(args: argparse.Namespace) -> int:
-    from aaal_flight.carrier_flight import FlightResult, validate_trajectory
+    from aaal_flight.carrier.flight import FlightResult, validate_trajectory
 
     try:
         traj = trajectory_from_args(args)
@@ -144,8 +144,8 @@ def run(args: argparse.Namespace) -> int:
 
 
 async def _fly(args, traj, cfg, ground):
-    from aaal_flight.carrier_flight import FlightSignals, fly_carrier, serve_ground_commands
-    from aaal_flight.vehicle_link import VehicleLinkConfig
+    from aaal_flight.carrier.flight import FlightSignals, fly_carrier, serve_ground_commands
+    from aaal_flight.edges.vehicle_link import VehicleLinkConfig
 
     signals = FlightSignals()
     if not args.wait_start:

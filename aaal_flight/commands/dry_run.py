@@ -43,7 +43,7 @@ def register(subparsers) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from aaal_flight.commands.fly import print_result
-    from aaal_flight.dry_run import DEFAULT_CONFIG, DryRunError, DryRunOptions, dry_run
+    from aaal_flight.harness.dry_run import DEFAULT_CONFIG, DryRunError, DryRunOptions, dry_run
 
     opts = DryRunOptions(source=args.source, estimator=args.estimator,
                          compensator=args.compensator, trajectory=args.trajectory,
@@ -67,7 +67,7 @@ def run(args: argparse.Namespace) -> int:
                  f"({res.stub.get('overruns')} overruns: this machine is CPU-starved); its "
                  "vehicles fell behind the app's clock, so this run says little about the app")
     if not args.no_report and flight.ticks > 0:
-        from aaal_flight.report import write_report
+        from aaal_flight.log.report import write_report
         paths = write_report(flight.log_dir)
         progress(f"report: {paths[0].parent}")
     if args.json:

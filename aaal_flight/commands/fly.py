@@ -37,12 +37,12 @@ def print_result(result, as_json: bool) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from aaal_flight.app import FlightApp
-    from aaal_flight.flight_config import load_flight_config
+    from aaal_flight.follower.app import FlightApp
+    from aaal_flight.follower.config import load_flight_config
     cfg = load_flight_config(args.config, args.overrides)
     result = asyncio.run(FlightApp(cfg).run())
     if cfg.log.report and result.ticks > 0:
-        from aaal_flight.report import write_report
+        from aaal_flight.log.report import write_report
         write_report(result.log_dir)
     print_result(result, args.json)
     if not result.landed and not args.json:

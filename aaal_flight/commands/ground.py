@@ -9,7 +9,7 @@ import sys
 import time
 
 from aaal_flight.ground.config import GroundLinkConfig, TlsConfig
-from mocap.tomlconf import apply_overrides, build, read_toml
+from mocap.base.tomlconf import apply_overrides, build, read_toml
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]

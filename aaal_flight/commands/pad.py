@@ -8,8 +8,8 @@ import sys
 from pathlib import Path
 
 from aaal_flight.commands.board import save_png
-from mocap.pad import PadLayout, pad_image
-from mocap.tomlconf import build, read_toml
+from mocap.base.tomlconf import build, read_toml
+from mocap.scene.pad import PadLayout, pad_image
 
 _MM_PER_INCH = 25.4
 

@@ -19,7 +19,7 @@ def register(subparsers) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from aaal_flight.report import write_report
+    from aaal_flight.log.report import write_report
     try:
         paths = write_report(args.log, args.out)
     except (FileNotFoundError, ValueError) as exc:

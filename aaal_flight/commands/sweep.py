@@ -29,7 +29,7 @@ def run(args: argparse.Namespace) -> int:
 
     from aaal_flight.sim.scenario import scenario_from_table
     from aaal_flight.sim.sweep import default_jobs, progress_bar, sweep
-    from mocap.tomlconf import apply_overrides, read_toml
+    from mocap.base.tomlconf import apply_overrides, read_toml
 
     table = apply_overrides(read_toml(args.scenario), args.overrides)
     scenario_from_table(table, source=args.scenario)  # refuse a bad file before any run

@@ -30,7 +30,7 @@ def run(args: argparse.Namespace) -> int:
     from aaal_flight.sim.scenario import scenario_from_table
     from aaal_flight.sim.sweep import default_jobs, progress_bar, sweep
     from aaal_flight.sim.tables import TABLES, omega_phys_rad_s
-    from mocap.tomlconf import apply_overrides, read_toml
+    from mocap.base.tomlconf import apply_overrides, read_toml
 
     spec = TABLES[args.number]
     path = args.scenario or str(spec.scenario)

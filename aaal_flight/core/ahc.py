@@ -50,7 +50,7 @@ import numpy as np
 import scipy.linalg
 
 from aaal_flight.core.anti_windup import DT_SAME, SaturationErrorFilter
-from mocap.tomlconf import bounds, positive
+from mocap.base.tomlconf import bounds, positive
 
 N_O = 3  # order of the internal model per axis: constant + one harmonic
 

@@ -24,8 +24,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from mocap.frames import rotmat_to_quat
-from mocap.tomlconf import bounds, positive
+from mocap.base.frames import rotmat_to_quat
+from mocap.base.tomlconf import bounds, positive
 
 G_M_S2 = 9.81
 

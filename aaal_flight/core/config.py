@@ -1,6 +1,7 @@
 """The controller's configuration tree: one frozen dataclass per section (docs/control.md §7).
 
-Load it with ``mocap.tomlconf.build(ControllerConfig, table, source=path, prefix="controller")``;
+Load it with ``mocap.base.tomlconf.build(ControllerConfig, table, source=path,
+prefix="controller")``;
 every field has its unit in its name and its bounds in its metadata.
 """
 
@@ -19,7 +20,7 @@ from aaal_flight.core.visibility import AcquisitionConfig
 from aaal_flight.estimation.aise import AISEConfig
 from aaal_flight.estimation.kf import KFConfig
 from aaal_flight.estimation.motion_kf import MotionKFConfig
-from mocap.tomlconf import bounds, positive
+from mocap.base.tomlconf import bounds, positive
 
 
 @dataclass(frozen=True)

@@ -38,7 +38,7 @@ from aaal_flight.core.visibility import (
     watch_reference,
     wide_axis_yaw,
 )
-from mocap.frames import yaw_of
+from mocap.base.frames import yaw_of
 
 _E3G = np.array([0.0, 0.0, G_M_S2])
 MAX_STEP_S = 0.1  # longest interval the compensators integrate in one step

@@ -24,7 +24,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from mocap.tomlconf import positive
+from mocap.base.tomlconf import positive
 
 SYNC, APPROACH, LANDED = 0, 1, 2
 

@@ -21,7 +21,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from aaal_flight.core.projection import projected_step
-from mocap.tomlconf import positive
+from mocap.base.tomlconf import positive
 
 
 @dataclass(frozen=True)

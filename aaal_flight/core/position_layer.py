@@ -29,7 +29,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from mocap.tomlconf import bounds, positive
+from mocap.base.tomlconf import bounds, positive
 
 
 @dataclass(frozen=True)

@@ -40,7 +40,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from aaal_flight.core.anti_windup import DT_SAME, SaturationErrorFilter
-from mocap.tomlconf import bounds, positive
+from mocap.base.tomlconf import bounds, positive
 
 
 @dataclass(frozen=True)

@@ -14,7 +14,7 @@ holds the law of docs/control.md §9:
 * **View limit**: the horizontal part of the commanded acceleration is scaled by the largest
   ``s ∈ [0, 1]`` for which the pad, seen with the attitude that acceleration commands
   (:func:`aaal_flight.core.attitude_planner.plan_attitude`), projects into the image with a
-  margin (:func:`pad_pixel`, the camera model of ``mocap/pad.py``). If the pad is out of view
+  margin (:func:`pad_pixel`, the camera model of ``mocap/scene/pad.py``). If the pad is out of view
   even level (s = 0), the limit cannot help and s = 1. Always on in the watch phase; in
   synchronization only with ``view_limit_in_sync`` (there the feed-forward is kept whole and
   only the feedback is scaled, as in the tilt limiter).
@@ -34,9 +34,9 @@ from typing import Literal
 import numpy as np
 
 from aaal_flight.core.attitude_planner import VehicleModel, plan_attitude
-from mocap.frames import quat_to_rotmat
-from mocap.pad import CameraModel
-from mocap.tomlconf import bounds, positive
+from mocap.base.frames import quat_to_rotmat
+from mocap.base.tomlconf import bounds, positive
+from mocap.scene.pad import CameraModel
 
 
 @dataclass(frozen=True)

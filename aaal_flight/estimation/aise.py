@@ -53,7 +53,7 @@ from operator import mul
 import numpy as np
 
 from aaal_flight.core.types import TargetEstimate, TargetMeasurement
-from mocap.tomlconf import bounds
+from mocap.base.tomlconf import bounds
 
 
 @dataclass(frozen=True)

@@ -26,7 +26,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from aaal_flight.core.types import TargetEstimate, TargetMeasurement
-from mocap.tomlconf import bounds
+from mocap.base.tomlconf import bounds
 
 
 @dataclass(frozen=True)

@@ -46,7 +46,7 @@ from typing import Literal
 import numpy as np
 
 from aaal_flight.core.types import TargetEstimate, TargetMeasurement
-from mocap.tomlconf import bounds
+from mocap.base.tomlconf import bounds
 
 _OMEGA_SMALL = 1e-4  # below this ωT the series forms of A(T) are used (no 0/0)
 

@@ -10,7 +10,7 @@ import os
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from mocap.tomlconf import ConfigError, bounds, positive
+from mocap.base.tomlconf import ConfigError, bounds, positive
 
 
 @dataclass(frozen=True)

@@ -23,8 +23,8 @@ from aaal_flight.sim.scenario import ScenarioConfig
 from aaal_flight.sim.sensing import DelayLine, _Clock
 from aaal_flight.vision.detector import PadDetector
 from aaal_flight.vision.world import pad_position_world
-from mocap.frames import quat_from_yaw, quat_to_rotmat
-from mocap.pad import CameraModel, PadLayout
+from mocap.base.frames import quat_from_yaw, quat_to_rotmat
+from mocap.scene.pad import CameraModel, PadLayout
 from sim_stub.camera_render import CameraRenderer, RenderEffects, camera_pose_world
 from sim_stub.carrier import CarrierSample
 from sim_stub.quadrotor import QuadrotorState

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from aaal_flight import figures
+from aaal_flight.log import figures
 from aaal_flight.sim.runner import SimResult
 from aaal_flight.sim.scenario import ScenarioConfig
 

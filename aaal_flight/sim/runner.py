@@ -25,7 +25,7 @@ from aaal_flight.sim import success
 from aaal_flight.sim.scenario import ScenarioConfig
 from aaal_flight.sim.sensing import IdealSensing, MocapSensing, Sensing
 from aaal_flight.sim.success import Outcome
-from mocap.frames import tilt_rad
+from mocap.base.frames import tilt_rad
 from safety.actions import Action
 from safety.messages import SupervisorInput
 from safety.supervisor import Supervisor

@@ -27,8 +27,8 @@ from typing import Any, Literal
 
 from aaal_flight.core.config import ControllerConfig
 from aaal_flight.vision.detector import DetectorConfig
-from mocap.pad import CameraModel, PadLayout
-from mocap.tomlconf import apply_overrides, bounds, build, positive, read_toml
+from mocap.base.tomlconf import apply_overrides, bounds, build, positive, read_toml
+from mocap.scene.pad import CameraModel, PadLayout
 from safety.config import SafetyConfig
 from sim_stub.carrier import CarrierConfig
 from sim_stub.quadrotor import QuadrotorParams

@@ -69,7 +69,7 @@ class Evaluator:
         self.cache: dict[float, Trial] = {}
 
     def scenario(self, value: float) -> ScenarioConfig:
-        from mocap.tomlconf import apply_overrides
+        from mocap.base.tomlconf import apply_overrides
         return scenario_from_table(apply_overrides(self.table, [f"{self.param}={value!r}"]),
                                    source=f"{self.source} ({self.param}={value:g})")
 

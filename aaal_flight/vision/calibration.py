@@ -4,7 +4,7 @@ The file is OpenCV ``FileStorage`` YAML with ``camera_matrix`` (3×3), ``distort
 ``image_width`` and ``image_height`` (and, when written here, ``reprojection_error_px``), the
 layout that OpenCV's own calibration samples write, so files from other tools load too.
 A missing file, a missing key or a malformed value raises :class:`CalibrationError`
-(a :class:`~mocap.tomlconf.ConfigError`: ``file: key: problem``).
+(a :class:`~mocap.base.tomlconf.ConfigError`: ``file: key: problem``).
 """
 
 from __future__ import annotations
@@ -17,8 +17,8 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from mocap.pad import ArucoDictionaryName, CameraModel, dictionary_size
-from mocap.tomlconf import ConfigError, bounds, build, positive
+from mocap.base.tomlconf import ConfigError, bounds, build, positive
+from mocap.scene.pad import ArucoDictionaryName, CameraModel, dictionary_size
 
 
 class CalibrationError(ConfigError):

@@ -2,7 +2,7 @@
 
 Pipeline per frame: ``cv2.aruco.ArucoDetector`` with sub-pixel corner refinement → keep the
 markers that are on the pad → one PnP over *all* corners of the seen markers with the pad
-geometry (``mocap/pad.py``), so whichever markers are in view fuse into one pad pose →
+geometry (``mocap/scene/pad.py``), so whichever markers are in view fuse into one pad pose →
 two-solution flip rejection → Levenberg–Marquardt refinement → pose in the camera frame and,
 through the camera→body extrinsics, in the follower body frame, stamped with the image time.
 
@@ -31,9 +31,9 @@ import cv2
 import numpy as np
 
 from aaal_flight.vision.edges import refine_corners_by_edges
-from mocap.frames import quat_normalize, quat_to_rotmat, rotmat_to_quat
-from mocap.pad import CameraModel, PadLayout, dictionary_bits
-from mocap.tomlconf import bounds, positive
+from mocap.base.frames import quat_normalize, quat_to_rotmat, rotmat_to_quat
+from mocap.base.tomlconf import bounds, positive
+from mocap.scene.pad import CameraModel, PadLayout, dictionary_bits
 
 FlipChoice = Literal["single", "ratio", "continuity", "gravity", "ambiguous"]
 

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from mocap.frames import quat_normalize, quat_to_rotmat, rotmat_to_quat
+from mocap.base.frames import quat_normalize, quat_to_rotmat, rotmat_to_quat
 
 
 def pad_position_world(p_follower_enu_m: np.ndarray, q_follower_wxyz: np.ndarray,

@@ -1,5 +1,5 @@
-"""The [safety] config loads through mocap.tomlconf, refuses bad keys, values and
-contradictions, and declares its bounds with the same keys as mocap.tomlconf.bounds()."""
+"""The [safety] config loads through mocap.base.tomlconf, refuses bad keys, values and
+contradictions, and declares its bounds with the same keys as mocap.base.tomlconf.bounds()."""
 
 from __future__ import annotations
 
@@ -8,7 +8,7 @@ import typing
 
 import pytest
 
-from mocap.tomlconf import ConfigError, bounds, build
+from mocap.base.tomlconf import ConfigError, bounds, build
 from safety import config as sc
 
 SECTIONS = [sc.FenceConfig, sc.LimitsConfig, sc.WatchdogConfig, sc.AbortConfig,

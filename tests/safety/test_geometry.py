@@ -9,7 +9,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from mocap.frames import quat_multiply, quat_normalize, quat_to_rotmat, tilt_rad
+from mocap.base.frames import quat_multiply, quat_normalize, quat_to_rotmat, tilt_rad
 from safety import attitude, geofence
 from safety.config import FenceConfig
 

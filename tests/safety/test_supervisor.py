@@ -10,7 +10,7 @@ import math
 import numpy as np
 import pytest
 
-from mocap.frames import quat_from_yaw, quat_multiply, quat_to_rotmat, tilt_rad
+from mocap.base.frames import quat_from_yaw, quat_multiply, quat_to_rotmat, tilt_rad
 from safety.actions import Action, Operator, Reason
 from safety.config import FenceConfig, SafetyConfig, WatchdogConfig
 from safety.supervisor import Supervisor

@@ -2,7 +2,7 @@
 
 Each example runs two ticks of a fresh supervisor on garbage-laden inputs (NaN, Inf, huge
 values, zero and non-unit quaternions, wrong shapes, times going backwards) and checks the
-emitted commands with helpers independent of the supervisor's own (``mocap.frames``).
+emitted commands with helpers independent of the supervisor's own (``mocap.base.frames``).
 """
 
 from __future__ import annotations
@@ -14,7 +14,7 @@ import numpy as np
 from hypothesis import HealthCheck, event, given, settings
 from hypothesis import strategies as st
 
-from mocap.frames import quat_to_rotmat, tilt_rad
+from mocap.base.frames import quat_to_rotmat, tilt_rad
 from safety.actions import Action, Reason
 from safety.config import LimitsConfig, SafetyConfig
 from safety.messages import SupervisorOutput

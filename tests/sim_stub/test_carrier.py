@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from mocap.tomlconf import ConfigError, build
+from mocap.base.tomlconf import ConfigError, build
 from sim_stub.carrier import Carrier, CarrierConfig
 
 KINDS = [

@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from mocap.frames import quat_from_yaw, quat_multiply, quat_to_rotmat, tilt_rad
+from mocap.base.frames import quat_from_yaw, quat_multiply, quat_to_rotmat, tilt_rad
 from sim_stub.quadrotor import (
     Ground,
     Quadrotor,

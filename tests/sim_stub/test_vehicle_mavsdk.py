@@ -27,7 +27,7 @@ from mavsdk.asyncio.plugins.offboard import (
 from mavsdk.asyncio.plugins.param import ParamAsync
 from mavsdk.asyncio.plugins.telemetry import FlightMode, LandedState, TelemetryAsync
 
-from mocap.frames import quat_enu_flu_to_ned_frd
+from mocap.base.frames import quat_enu_flu_to_ned_frd
 from sim_stub.px4_modes import FlightMode as StubMode
 from tests.sim_stub.conftest import first, mavsdk_system, wait_for
 

@@ -9,9 +9,9 @@ import time
 import numpy as np
 import pytest
 
-from mocap.image import decode_image, image_key
-from mocap.schema import decode
-from mocap.zenoh_io import loopback_config, open_session
+from mocap.streams.image import decode_image, image_key
+from mocap.streams.schema import decode
+from mocap.streams.zenoh_io import loopback_config, open_session
 from sim_stub.mavlink_vehicle import running_stub
 from sim_stub.world_streams import (
     CameraStreamConfig,

@@ -1,0 +1,167 @@
+"""PX4 external vision: the follower's own mocap pose forwarded as MAVLink ODOMETRY.
+
+Arenas without GNSS fly PX4 on mocap (``EKF2_EV_CTRL``): the companion sends the vehicle's pose
+at 30–50 Hz through MAVSDK's Mocap plugin (``set_odometry`` → ODOMETRY with
+``frame_id = MAV_FRAME_MOCAP_NED``, ``child_frame_id = MAV_FRAME_BODY_FRD``). Conversion is the
+one place ENU/FLU meets NED/FRD here, and goes through :mod:`mocap.base.frames`:
+
+* position ``p_ned = enu_to_ned(p_enu)``;
+* attitude ``q_ned_frd = quat_enu_flu_to_ned_frd(q_enu_flu)``;
+* velocity, expressed in the child (body FRD) frame as MAVLink ODOMETRY requires:
+  ``v_frd = R(q_ned_frd)ᵀ enu_to_ned(v_enu)``; NaN when the source has no velocity;
+* time: the capture time in µs of the monotonic clock, which is MAVSDK's ``SystemTimePoint``
+  (steady clock); MAVSDK shifts it onto the autopilot's clock.
+
+The forwarder sends only new, fresh, un-occluded samples: a stale pose must not reach EKF2 as
+if it were current (PX4 rejects by delay only up to ``EKF2_EV_DELAY``).
+"""
+
+from __future__ import annotations
+
+import asyncio
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from mocap.base.frames import enu_to_ned, quat_enu_flu_to_ned_frd, quat_to_rotmat
+from mocap.base.tomlconf import bounds, positive
+from mocap.streams.schema import PoseMessage
+from mocap.streams.tracker import LatestSample
+
+# Indices of the diagonal in MAVLink's 21-element upper-triangular 6x6 covariance.
+_COV_DIAG = (0, 6, 11, 15, 18, 20)
+
+
+@dataclass(frozen=True)
+class ExternalVisionConfig:
+    """Forwarding of the follower's mocap pose to PX4 (``[external_vision]`` of a flight config;
+    arenas whose PX4 fuses mocap through EKF2_EV_CTRL turn it on)."""
+
+    enabled: bool = False
+    body: str = "follower"
+    rate_hz: float = field(default=40.0, metadata=bounds(30.0, 50.0))
+    max_age_s: float = field(default=0.1, metadata=positive())
+    position_std_m: float = field(default=0.005, metadata=positive())
+    attitude_std_rad: float = field(default=0.01, metadata=positive())
+
+
+@dataclass(frozen=True)
+class OdometryNedFrd:
+    """One ODOMETRY's worth of data, already in PX4's frames."""
+
+    time_usec: int
+    p_ned_m: np.ndarray
+    q_ned_frd_wxyz: np.ndarray
+    v_frd_m_s: np.ndarray          # NaN components when unknown
+    pose_covariance: tuple[float, ...]  # 21 elements
+    quality_percent: int
+
+
+def odometry_from_pose(msg: PoseMessage, cfg: ExternalVisionConfig) -> OdometryNedFrd:
+    """Convert one mocap pose (ENU, q body FLU → world ENU, scalar-first) to ODOMETRY fields."""
+    q_ned_frd = quat_enu_flu_to_ned_frd(np.asarray(msg.q_wxyz, dtype=float))
+    if msg.v_enu_m_s is None:
+        v_frd = np.full(3, math.nan)
+    else:
+        v_frd = quat_to_rotmat(q_ned_frd).T @ enu_to_ned(np.asarray(msg.v_enu_m_s))
+    cov = [0.0] * 21
+    for i, idx in enumerate(_COV_DIAG):
+        std = cfg.position_std_m if i < 3 else cfg.attitude_std_rad
+        cov[idx] = std * std
+    return OdometryNedFrd(
+        time_usec=int(round(msg.t_capture_s * 1e6)), p_ned_m=enu_to_ned(np.asarray(msg.p_enu_m)),
+        q_ned_frd_wxyz=q_ned_frd, v_frd_m_s=v_frd, pose_covariance=tuple(cov),
+        quality_percent=int(round(100 * msg.quality)))
+
+
+def to_mavsdk(o: OdometryNedFrd):  # -> mavsdk Odometry (imported lazily: an edge type)
+    """The MAVSDK ``Mocap.Odometry`` of ``o`` (frame MOCAP_NED, child BODY_FRD)."""
+    from mavsdk.asyncio.plugins.mocap import (
+        AngularVelocityBody,
+        Covariance,
+        Odometry,
+        PositionBody,
+        Quaternion,
+        SpeedBody,
+    )
+
+    w, x, y, z = (float(c) for c in o.q_ned_frd_wxyz)
+    return Odometry(
+        time_usec=o.time_usec, frame_id=Odometry.MavFrame.MOCAP_NED,
+        position_body=PositionBody(*(float(c) for c in o.p_ned_m)),
+        q=Quaternion(w, x, y, z), speed_body=SpeedBody(*(float(c) for c in o.v_frd_m_s)),
+        angular_velocity_body=AngularVelocityBody(math.nan, math.nan, math.nan),
+        pose_covariance=Covariance(list(o.pose_covariance)),
+        velocity_covariance=Covariance([math.nan]),
+        quality_percent=o.quality_percent)
+
+
+@dataclass
+class ForwarderCounters:
+    sent: int = 0
+    stale: int = 0       # latest sample older than max_age_s at a tick
+    occluded: int = 0
+    no_data: int = 0     # ticks with no sample yet, or none newer than the last sent
+    errors: int = 0      # MAVSDK refused or failed to send
+    last_error: str = ""
+
+
+class ExternalVisionForwarder:
+    """Sends the newest fresh pose of ``cfg.body`` at ``cfg.rate_hz`` through ``send``.
+
+    ``latest(body, now_s)`` is :meth:`mocap.streams.zenoh_io.PoseSubscriber.latest` (or anything
+    with
+    that shape); ``send`` is ``MocapAsync(system).set_odometry``.
+    """
+
+    def __init__(self, latest: Callable[[str, float], LatestSample | None],
+                 send: Callable[[object], object], cfg: ExternalVisionConfig | None = None,
+                 clock: Callable[[], float] = time.monotonic) -> None:
+        self.cfg = cfg or ExternalVisionConfig()
+        self._latest = latest
+        self._send = send
+        self._clock = clock
+        self._last_sent: tuple[int, int, float] | None = None
+        self.counters = ForwarderCounters()
+
+    def due(self, now_s: float) -> OdometryNedFrd | None:
+        """The ODOMETRY to send at ``now_s``, or None (counted by reason)."""
+        s = self._latest(self.cfg.body, now_s)
+        c = self.counters
+        if s is None:
+            c.no_data += 1
+            return None
+        key = (s.msg.publisher_id, s.msg.seq, s.msg.t_capture_s)
+        if key == self._last_sent:
+            c.no_data += 1
+            return None
+        if s.msg.occluded:
+            c.occluded += 1
+            return None
+        if s.age_s > self.cfg.max_age_s:
+            c.stale += 1
+            return None
+        self._last_sent = key
+        return odometry_from_pose(s.msg, self.cfg)
+
+    async def run(self, duration_s: float | None = None) -> ForwarderCounters:
+        """Forward on a fixed schedule until cancelled (or for ``duration_s``)."""
+        period = 1.0 / self.cfg.rate_hz
+        t0 = self._clock()
+        k = 0
+        while duration_s is None or self._clock() - t0 < duration_s:
+            o = self.due(self._clock())
+            if o is not None:
+                try:
+                    await self._send(to_mavsdk(o))
+                    self.counters.sent += 1
+                except Exception as exc:  # MocapError or a closed link: count, keep going
+                    self.counters.errors += 1
+                    self.counters.last_error = repr(exc)
+            k += 1
+            # Absolute schedule: a slow send does not stretch the period.
+            await asyncio.sleep(max(0.0, t0 + k * period - self._clock()))
+        return self.counters

@@ -1,0 +1,310 @@
+"""Pose sources: where the carrier measurements come from (one interface, two kinds).
+
+* :class:`MocapSource` (cooperative arena): the carrier's rigid body over Zenoh in the ``mocap/``
+  schema, in the mocap (arena) frame, which is PX4's local frame when PX4 fuses the follower's
+  own mocap pose (EKF2 external vision, ``aaal_flight.edges.external_vision``). A relative form
+  (carrier minus follower mocap pose, added to PX4's follower position at the capture time) was
+  tried and removed: any mismatch between the PX4 telemetry and mocap time bases enters the
+  carrier estimate as ``v_f · δt`` — feedback of the follower's own motion — and drove the stub
+  dry run into a limit cycle; the absolute form landed at once.
+* :class:`CameraSource` (non-cooperative): frames from an OpenCV capture device/URL or from a
+  Zenoh image key (the stub world), the ArUco pad detector of ``aaal_flight.vision``, and the
+  follower's attitude *at the image time* to rotate the body-frame pad position into ENU.
+
+Both produce :class:`~aaal_flight.core.types.TargetMeasurement` with the capture time, and
+expose the times the supervisor's watchdogs need (last pose, last frame, last marker).
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Literal, Protocol
+
+import numpy as np
+
+from aaal_flight.core.types import FollowerState, TargetMeasurement
+from aaal_flight.edges.state_history import StateHistory
+from aaal_flight.vision.latest import LatestSlot
+from aaal_flight.vision.world import pad_position_world
+from mocap.base.frames import quat_to_rotmat
+from mocap.base.tomlconf import bounds
+from mocap.scene.pad import CameraModel, PadLayout
+from mocap.streams.image import ImageDecodeError, decode_image, image_key
+from mocap.streams.ingest import PlausibilityConfig
+from mocap.streams.zenoh_io import ZenohConfig
+
+
+class PoseSourceError(RuntimeError):
+    """A pose source could not start (no device, no publisher, bad calibration...)."""
+
+
+class PoseSource(Protocol):
+    async def start(self) -> None: ...
+
+    async def stop(self) -> None: ...
+
+    def drain(self) -> list[TargetMeasurement]:
+        """New carrier measurements since the last call, oldest first."""
+        ...
+
+    def status(self) -> dict[str, float | int | bool | None]:
+        """Watchdog inputs and counters: ``t_pose_s``, ``t_camera_s``, ``t_marker_s``, ..."""
+        ...
+
+
+# ---------------------------------------------------------------------------------- mocap
+@dataclass(frozen=True)
+class MocapSourceConfig:
+    zenoh: ZenohConfig = field(default_factory=ZenohConfig)
+    carrier_body: str = "carrier"
+    # the landing point in the carrier body's frame (m): the pad's top above its origin
+    pad_offset_body_m: tuple[float, float, float] = (0.0, 0.0, 0.1)
+    plausibility: PlausibilityConfig = field(default_factory=PlausibilityConfig)
+    wait_publisher_s: float = field(default=5.0, metadata=bounds(0.0, 60.0))
+
+
+class MocapSource:
+    def __init__(self, cfg: MocapSourceConfig, history: StateHistory,
+                 clock: Callable[[], float] = time.monotonic) -> None:
+        self.cfg = cfg
+        self.history = history
+        self.clock = clock
+        self._session = None
+        self._sub = None
+        self._queue: asyncio.Queue | None = None
+        self.t_pose_s: float | None = None
+
+    async def start(self) -> None:
+        from mocap.streams.ingest import PlausibilityCheck
+        from mocap.streams.zenoh_io import PoseSubscriber, open_session
+        try:
+            self._session = await asyncio.to_thread(open_session, self.cfg.zenoh)
+        except Exception as exc:  # noqa: BLE001 - zenoh raises its own error types
+            raise PoseSourceError(f"mocap: cannot open the Zenoh session: {exc}") from None
+        self._sub = PoseSubscriber(self._session, keys=self.cfg.zenoh.keys,
+                                   bodies=[self.cfg.carrier_body],
+                                   clock=self.clock,
+                                   ingest=PlausibilityCheck(self.cfg.plausibility))
+        self._queue = self._sub.queue(maxsize=256)
+        t0 = self.clock()
+        body = self.cfg.carrier_body
+        while self._sub.latest(body) is None:
+            if self.clock() - t0 > self.cfg.wait_publisher_s:
+                await self.stop()
+                raise PoseSourceError(
+                    f"mocap: no pose of {body!r} on {self.cfg.zenoh.keys.pose_key(body)} within "
+                    f"{self.cfg.wait_publisher_s:g} s (is the mocap bridge running?)")
+            await asyncio.sleep(0.02)
+
+    async def stop(self) -> None:
+        for obj in (self._sub, self._session):
+            if obj is not None:
+                with contextlib.suppress(Exception):
+                    obj.close()
+        self._sub = self._session = None
+
+    def drain(self) -> list[TargetMeasurement]:
+        out: list[TargetMeasurement] = []
+        if self._queue is None:
+            return out
+        offset = np.array(self.cfg.pad_offset_body_m)
+        while not self._queue.empty():
+            msg = self._queue.get_nowait()
+            if msg.occluded or msg.body != self.cfg.carrier_body:
+                continue
+            pad = np.array(msg.p_enu_m) + quat_to_rotmat(np.array(msg.q_wxyz)) @ offset
+            t = msg.t_capture_s
+            self.t_pose_s = t
+            out.append(TargetMeasurement(t_meas_s=t, p_enu_m=pad))
+        return out
+
+    def status(self) -> dict[str, float | int | bool | None]:
+        c = self._sub.counters() if self._sub is not None else None
+        bc = self._sub.body_counters(self.cfg.carrier_body) if self._sub is not None else None
+        return {
+            "t_pose_s": self.t_pose_s, "t_camera_s": None, "t_marker_s": None,
+            "mocap_malformed": getattr(c, "malformed", 0) if c else 0,
+            "mocap_rejected": getattr(bc, "rejected", 0) if bc else 0,
+            "mocap_multiple_publishers": bool(
+                self._sub and self._sub.multiple_publishers(self.cfg.carrier_body)),
+        }
+
+
+# ---------------------------------------------------------------------------------- camera
+@dataclass(frozen=True)
+class CameraSourceConfig:
+    # "zenoh": frames from the stub world (or a camera bridge) on a Zenoh key;
+    # "device": an OpenCV capture (index such as "0", a file or a stream URL)
+    frames: Literal["zenoh", "device"] = "zenoh"
+    device: str = "0"
+    zenoh: ZenohConfig = field(default_factory=ZenohConfig)
+    camera_name: str = "follower"
+    calibration_file: str = ""  # OpenCV YAML; empty: the default camera model's intrinsics
+    camera: CameraModel = field(default_factory=CameraModel)
+    layout: PadLayout = field(default_factory=PadLayout)
+    wait_first_frame_s: float = field(default=5.0, metadata=bounds(0.0, 60.0))
+    # How long after its capture time a detection may wait for the follower attitude sample
+    # that follows it, so the attitude is interpolated there rather than held from up to one
+    # attitude period before (docs/flight-app.md "Camera timing"); 0: use what has arrived.
+    state_wait_s: float = field(default=0.03, metadata=bounds(0.0, 0.2))
+    # A capture device's delay from exposure to ``cap.read()`` returning, subtracted from the
+    # grab time (its frames carry no portable capture time). Measure it for your camera (a
+    # USB/UVC camera: tens of ms); the vehicle's telemetry is stamped at PX4's estimator time,
+    # so an unknown camera delay now shows whole as attitude error (Zenoh frames carry their
+    # own capture time and ignore this).
+    device_latency_s: float = field(default=0.0, metadata=bounds(0.0, 0.5))
+
+
+class CameraSource:
+    def __init__(self, cfg: CameraSourceConfig, history: StateHistory,
+                 clock: Callable[[], float] = time.monotonic) -> None:
+        from aaal_flight.vision.calibration import read_calibration
+        from aaal_flight.vision.detector import PadDetector
+        self.cfg = cfg
+        self.history = history
+        self.clock = clock
+        camera = cfg.camera
+        if cfg.calibration_file:
+            camera = read_calibration(cfg.calibration_file).apply_to(camera)  # clear errors
+        self.detector = PadDetector(camera=camera, layout=cfg.layout)
+        # the newest frame only: a slow detector never works through a backlog
+        self._frames: LatestSlot[tuple[float, int, np.ndarray]] = LatestSlot()
+        self.frames_malformed = 0
+        self._out: list[TargetMeasurement] = []
+        self._task: asyncio.Task | None = None
+        self._closers: list[Callable[[], None]] = []
+        self.t_camera_s: float | None = None
+        self.t_marker_s: float | None = None
+        self.processed = 0
+        self.detected = 0
+        self.skipped = 0
+        self.no_state = 0
+        self.state_held = 0  # detections placed with a held attitude (the wait ran out)
+        self._last_seq: int | None = None
+
+    async def start(self) -> None:
+        if self.cfg.frames == "zenoh":
+            await self._start_zenoh()
+        else:
+            await self._start_device()
+        t0 = self.clock()
+        while self._frames.received == 0:
+            if self.clock() - t0 > self.cfg.wait_first_frame_s:
+                await self.stop()
+                where = (image_key(self.cfg.camera_name) if self.cfg.frames == "zenoh"
+                         else f"device {self.cfg.device!r}")
+                raise PoseSourceError(f"camera: no frame from {where} within "
+                                      f"{self.cfg.wait_first_frame_s:g} s")
+            await asyncio.sleep(0.01)
+        self._task = asyncio.create_task(self._run(), name="camera-detector")
+
+    async def _start_zenoh(self) -> None:
+        from mocap.streams.zenoh_io import open_session
+        try:
+            session = await asyncio.to_thread(open_session, self.cfg.zenoh)
+        except Exception as exc:  # noqa: BLE001
+            raise PoseSourceError(f"camera: cannot open the Zenoh session: {exc}") from None
+
+        def on_sample(sample) -> None:  # Zenoh thread
+            try:
+                msg = decode_image(sample.payload.to_bytes())
+            except ImageDecodeError:
+                self.frames_malformed += 1
+                return
+            self._frames.put((msg.t_capture_s, msg.seq, msg.image))
+
+        sub = session.declare_subscriber(image_key(self.cfg.camera_name), on_sample)
+        self._closers += [sub.undeclare, session.close]
+
+    async def _start_device(self) -> None:
+        import cv2
+        dev: int | str = int(self.cfg.device) if self.cfg.device.isdigit() else self.cfg.device
+        cap = await asyncio.to_thread(cv2.VideoCapture, dev)
+        if not cap.isOpened():
+            raise PoseSourceError(f"camera: cannot open capture device {self.cfg.device!r}")
+        stop = threading.Event()
+
+        def grab() -> None:  # a thread: cap.read() blocks for a frame period
+            seq = 0
+            while not stop.is_set():
+                ok, img = cap.read()
+                # driver timestamps are not portable: the grab time, less the known delay
+                t = self.clock() - self.cfg.device_latency_s
+                if not ok:
+                    time.sleep(0.005)
+                    continue
+                seq += 1
+                self._frames.put((t, seq, img))
+            cap.release()
+
+        th = threading.Thread(target=grab, name="camera-grab", daemon=True)
+        th.start()
+        self._closers.append(lambda: (stop.set(), th.join(timeout=1.0)))
+
+    async def stop(self) -> None:
+        if self._task is not None:
+            self._task.cancel()
+            with contextlib.suppress(asyncio.CancelledError):
+                await self._task
+            self._task = None
+        for close in reversed(self._closers):
+            with contextlib.suppress(Exception):
+                close()
+        self._closers.clear()
+
+    async def _run(self) -> None:
+        while True:
+            frame = self._frames.take()
+            if frame is None:
+                await asyncio.sleep(0.002)
+                continue
+            t_img, seq, image = frame
+            if self._last_seq is not None and seq > self._last_seq + 1:
+                self.skipped += seq - self._last_seq - 1
+            self._last_seq = seq
+            self.t_camera_s = t_img
+            state = self.history.at(t_img)  # the newest attitude is good enough for the ROIs
+            if state is None:
+                self.no_state += 1
+                continue
+            det = await asyncio.to_thread(self.detector.detect, image, t_img, state.q_wxyz)
+            self.processed += 1
+            if det is None:
+                continue
+            self.detected += 1
+            self.t_marker_s = t_img
+            state = await self._state_at(t_img)
+            if state is None:
+                self.no_state += 1
+                continue
+            p = pad_position_world(state.p_enu_m, state.q_wxyz, det.p_pad_body_m)
+            self._out.append(TargetMeasurement(t_meas_s=t_img, p_enu_m=p))
+
+    async def _state_at(self, t_img: float) -> FollowerState | None:
+        """The follower's state at the capture time, after waiting (until ``state_wait_s``
+        after the capture) for the attitude sample that follows it: a held attitude 10–20 ms
+        old tilts the ray to the pad by degrees while the follower is manoeuvring."""
+        # the deadline counts from the capture: a frame already late does not wait again
+        deadline = t_img + self.cfg.state_wait_s
+        while not self.history.covers(t_img) and self.clock() < deadline:
+            await asyncio.sleep(0.002)
+        if not self.history.covers(t_img):
+            self.state_held += 1
+        return self.history.at(t_img)
+
+    def drain(self) -> list[TargetMeasurement]:
+        out, self._out = self._out, []
+        return out
+
+    def status(self) -> dict[str, float | int | bool | None]:
+        return {"t_pose_s": self.t_marker_s, "t_camera_s": self.t_camera_s,
+                "t_marker_s": self.t_marker_s, "frames_processed": self.processed,
+                "frames_detected": self.detected, "frames_skipped": self.skipped,
+                "frames_malformed": self.frames_malformed,
+                "frames_dropped": self._frames.dropped, "frames_state_held": self.state_held,
+                "history_rejected": self.history.rejected}

@@ -1,0 +1,458 @@
+"""The MAVSDK link to PX4: connect, check, configure, arm, take off, offboard attitude + thrust.
+
+The one place where the app speaks MAVLink (through the native asyncio MAVSDK ≥ 4.1 binding,
+no mavsdk_server). Frames are converted here and only here, through ``mocap.base.frames``:
+telemetry NED/FRD → ENU/FLU on the way in, the planned attitude ENU/FLU → NED/FRD on the way out.
+
+Attitude setpoints go out as SET_ATTITUDE_TARGET with the quaternion (``mavlink_direct``), not
+through MAVSDK's Offboard plugin, for two reasons:
+
+* the Offboard plugin takes Euler angles in degrees, singular near ±90° pitch and lossy at
+  large tilts, while R_p is a quaternion;
+* the Offboard plugin resends the last setpoint at 20 Hz by itself (MAVSDK-Python #374, #741),
+  so a frozen or crashed Python loop would keep PX4 flying the last attitude forever. With
+  our own messages, a loop that stops sending stops the stream, and PX4's own offboard-loss
+  failsafe (COM_OF_LOSS_T → COM_OBL_RC_ACT) takes over. A killed process leaves nothing
+  streaming either.
+
+Offboard mode is entered with DO_SET_MODE (custom main mode OFFBOARD) after a stream of
+setpoints, as PX4 requires.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import json
+import logging
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Literal
+
+import numpy as np
+from mavsdk.asyncio import ComponentType, Configuration, Mavsdk
+
+from aaal_flight.core.types import FollowerState
+from aaal_flight.edges.vehicle_clock import VehicleClock
+from mocap.base.frames import ned_to_enu, quat_enu_flu_to_ned_frd, quat_ned_frd_to_enu_flu
+from mocap.base.tomlconf import bounds, positive
+
+# MAVLink constants used here (common.xml)
+MAV_CMD_DO_SET_MODE = 176
+MAV_MODE_FLAG_CUSTOM_MODE_ENABLED = 1
+PX4_MAIN_MODE_OFFBOARD = 6
+PX4_MAIN_MODE_AUTO = 4
+PX4_SUB_MODE_AUTO_LOITER = 3
+# SET_ATTITUDE_TARGET type_mask: ignore body roll, pitch and yaw rates
+ATTITUDE_TARGET_IGNORE_RATES = 1 | 2 | 4
+MAV_RESULT_ACCEPTED = 0
+
+
+_log = logging.getLogger("aaal.mavsdk")
+_mavsdk_logs_routed = False
+
+
+def route_mavsdk_logs() -> None:
+    """Send MAVSDK's own log lines to Python logging (``aaal.mavsdk``) instead of stderr, so
+    its per-connection debug chatter does not bury the app's output; warnings and errors keep
+    their level and show wherever logging is configured to show them."""
+    global _mavsdk_logs_routed
+    if _mavsdk_logs_routed:
+        return
+    from mavsdk.logging import LogLevel, log_subscribe
+
+    levels = {LogLevel.DEBUG: logging.DEBUG, LogLevel.INFO: logging.INFO,
+              LogLevel.WARN: logging.WARNING, LogLevel.ERROR: logging.ERROR}
+
+    def handler(level, message, file, line) -> bool:
+        _log.log(levels.get(level, logging.INFO), "%s", message)
+        return True  # handled: MAVSDK prints nothing itself
+
+    log_subscribe(handler)
+    _mavsdk_logs_routed = True
+
+
+class VehicleLinkError(RuntimeError):
+    """The vehicle could not be reached, refused a command, or failed a check."""
+
+
+@dataclass(frozen=True)
+class PX4Params:
+    """PX4 parameters the flight depends on: set before arming, read back and checked."""
+
+    com_of_loss_t_s: float = field(default=0.5, metadata=bounds(0.1, 5.0))
+    # COM_OBL_RC_ACT: 0 position, 1 altitude, 2 manual, 3 return, 4 land, 5 hold
+    com_obl_rc_act: int = field(default=4, metadata=bounds(0, 7))
+    # Check the controller's hover-thrust model against PX4's MPC_THR_HOVER (0: do not check).
+    thr_hover_tolerance: float = field(default=0.1, metadata=bounds(0.0, 1.0))
+
+
+@dataclass(frozen=True)
+class VehicleLinkConfig:
+    url: str = "udpin://0.0.0.0:14540"
+    connect_timeout_s: float = field(default=10.0, metadata=positive())
+    health_timeout_s: float = field(default=15.0, metadata=positive())
+    command_timeout_s: float = field(default=5.0, metadata=positive())
+    telemetry_rate_hz: float = field(default=50.0, metadata=bounds(1.0, 500.0))
+    params: PX4Params = field(default_factory=PX4Params)
+    arm: Literal["app", "operator"] = "app"
+    takeoff_altitude_m: float = field(default=1.5, metadata=bounds(0.3, 20.0))
+    # PX4 wants a setpoint stream before it enters offboard; the stub asks for 1 s of it
+    # measured on its own clock, so exactly 1 s here lost the race under load (a dry run in the
+    # full suite was refused with MAV_RESULT 2): keep a margin over what the vehicle requires
+    offboard_prestream_s: float = field(default=1.5, metadata=bounds(1.1, 5.0))
+    # at q = 2: "disarm" (the follower rests on the pad), "land" (PX4 land mode) or "hold"
+    on_landed: Literal["disarm", "land", "hold"] = "disarm"
+
+
+@dataclass
+class Telemetry:
+    """Latest vehicle telemetry, with the monotonic time each part was received."""
+
+    p_enu_m: np.ndarray = field(default_factory=lambda: np.full(3, np.nan))
+    v_enu_m_s: np.ndarray = field(default_factory=lambda: np.full(3, np.nan))
+    q_wxyz: np.ndarray = field(default_factory=lambda: np.array([1.0, 0.0, 0.0, 0.0]))
+    t_position_s: float | None = None
+    t_attitude_s: float | None = None
+    armed: bool = False
+    in_air: bool = False
+    flight_mode: str = "UNKNOWN"
+    landed_state: str = "UNKNOWN"
+    battery_frac: float = math.nan
+    health_all_ok: bool = False
+    connected: bool = False
+    t_heartbeat_s: float | None = None
+
+    def follower_state(self, t_s: float) -> FollowerState:
+        """The follower state at ``t_s``: the latest position extrapolated with its velocity."""
+        dt = 0.0 if self.t_position_s is None else max(0.0, t_s - self.t_position_s)
+        dt = min(dt, 0.1)  # never extrapolate far: stale data is the watchdog's business
+        return FollowerState(t_s=t_s, p_enu_m=self.p_enu_m + dt * self.v_enu_m_s,
+                             v_enu_m_s=self.v_enu_m_s.copy(), q_wxyz=self.q_wxyz.copy())
+
+
+class VehicleLink:
+    """One PX4 vehicle over MAVSDK. Use as ``async with VehicleLink(cfg) as link:``."""
+
+    def __init__(self, cfg: VehicleLinkConfig, clock: Callable[[], float] = time.monotonic,
+                 on_position: Callable[[float, np.ndarray, np.ndarray], None] | None = None,
+                 on_attitude: Callable[[float, np.ndarray], None] | None = None) -> None:
+        """``on_position(t, p_enu, v_enu)`` and ``on_attitude(t, q_enu_flu)`` are called on
+        every LOCAL_POSITION_NED and ATTITUDE_QUATERNION, each stamped with the vehicle's
+        time_boot_ms mapped onto ``clock`` (the two streams come at their own rates)."""
+        self.cfg = cfg
+        self.clock = clock
+        self.telemetry = Telemetry()
+        self.vehicle_clock = VehicleClock()
+        self.telemetry_malformed = 0  # raw position/attitude messages that did not parse
+        self._on_position = on_position
+        self._on_attitude = on_attitude
+        self._mavsdk: Mavsdk | None = None
+        self.system = None
+        self._tasks: list[asyncio.Task] = []
+        self._direct = None
+        self._target_sys = 1
+        self.sent_setpoints = 0
+
+    # -- connection -------------------------------------------------------------------------
+    async def __aenter__(self) -> VehicleLink:
+        await self.connect()
+        return self
+
+    async def __aexit__(self, *exc) -> None:
+        await self.close()
+
+    async def connect(self) -> None:
+        from mavsdk.asyncio.plugins.mavlink_direct import MavlinkDirectAsync
+        route_mavsdk_logs()
+        cfg = Configuration.create_with_component_type(ComponentType.COMPANION_COMPUTER)
+        self._mavsdk = Mavsdk(cfg)
+        try:
+            await self._mavsdk.add_any_connection(self.cfg.url)
+        except Exception as exc:
+            await self.close()
+            raise VehicleLinkError(f"cannot open vehicle connection {self.cfg.url!r}: {exc}"
+                                   ) from None
+        system = await self._mavsdk.first_autopilot(timeout_s=self.cfg.connect_timeout_s)
+        if system is None:
+            await self.close()
+            raise VehicleLinkError(f"no PX4 autopilot answered on {self.cfg.url!r} within "
+                                   f"{self.cfg.connect_timeout_s:g} s (is the vehicle on, "
+                                   "and the URL the one it sends to?)")
+        self.system = system
+        self._target_sys = await system.get_system_id()
+        self._direct = MavlinkDirectAsync(system)
+        self.telemetry.connected = True
+        await self._start_telemetry()
+
+    async def close(self) -> None:
+        for task in self._tasks:
+            task.cancel()
+        for task in self._tasks:
+            with contextlib.suppress(asyncio.CancelledError, Exception):
+                await task
+        self._tasks.clear()
+        if self._mavsdk is not None:
+            with contextlib.suppress(Exception):
+                self._mavsdk.destroy()  # synchronous in the native binding
+            self._mavsdk = None
+
+    # -- telemetry --------------------------------------------------------------------------
+    async def _start_telemetry(self) -> None:
+        from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
+        tel = TelemetryAsync(self.system)
+        self._tel = tel
+        rate = self.cfg.telemetry_rate_hz
+        for setter in (tel.set_rate_position_velocity_ned, tel.set_rate_attitude_quaternion):
+            with contextlib.suppress(Exception):  # a vehicle may refuse; the defaults then apply
+                await asyncio.wait_for(setter(rate), self.cfg.command_timeout_s)
+        t = self.telemetry
+
+        # Position and attitude come raw (mavlink_direct) for their time_boot_ms: the history
+        # a camera image is placed with needs each sample at its estimator time, not at its
+        # arrival (vehicle_clock.py). The values are those MAVSDK's telemetry would give.
+        clock = self.vehicle_clock
+
+        def fields(m, names: tuple[str, ...]) -> list[float] | None:
+            """The named fields of a raw message from the autopilot, or None (counted) when it
+            comes from another component or does not parse: one bad message must not end the
+            stream (a dead telemetry task would only show as TELEMETRY_LOST, with no why)."""
+            if m.component_id not in (0, 1):  # 1: MAV_COMP_ID_AUTOPILOT1
+                return None
+            try:
+                f = json.loads(m.fields_json)
+                # a NaN field may come as null: it stays NaN (the checks below see it)
+                return [math.nan if f[k] is None else float(f[k]) for k in names]
+            except (ValueError, TypeError, KeyError) as exc:
+                self.telemetry_malformed += 1
+                if self.telemetry_malformed == 1:
+                    _log.warning("malformed %s from the vehicle (%s): %.200s", m.message_name,
+                                 exc, m.fields_json)
+                return None
+
+        async def pos_vel():
+            names = ("time_boot_ms", "x", "y", "z", "vx", "vy", "vz")
+            async for m in self._direct.subscribe_message("LOCAL_POSITION_NED"):
+                now = self.clock()
+                f = fields(m, names)
+                if f is None:
+                    continue
+                p = ned_to_enu(np.array(f[1:4]))
+                v = ned_to_enu(np.array(f[4:7]))
+                # a NaN state reaches the supervisor at once (STATE_INVALID), as MAVSDK's did
+                t.p_enu_m, t.v_enu_m_s, t.t_position_s = p, v, now
+                if np.all(np.isfinite(p)) and np.all(np.isfinite(v)) \
+                        and self._on_position is not None:
+                    self._on_position(clock.to_local(f[0] / 1000.0, now), p, v)
+
+        async def attitude():
+            names = ("time_boot_ms", "q1", "q2", "q3", "q4")
+            async for m in self._direct.subscribe_message("ATTITUDE_QUATERNION"):
+                now = self.clock()
+                f = fields(m, names)
+                if f is None:
+                    continue
+                qq = np.array(f[1:5])
+                if np.all(np.isfinite(qq)) and float(qq @ qq) > 0.5:
+                    t.q_wxyz = quat_ned_frd_to_enu_flu(qq)
+                    t.t_attitude_s = now
+                    if self._on_attitude is not None:
+                        self._on_attitude(clock.to_local(f[0] / 1000.0, now), t.q_wxyz)
+
+        async def armed():
+            async for a in tel.subscribe_armed():
+                t.armed = bool(a)
+
+        async def in_air():
+            async for a in tel.subscribe_in_air():
+                t.in_air = bool(a)
+
+        async def mode():
+            async for m in tel.subscribe_flight_mode():
+                t.flight_mode = m.name
+                t.t_heartbeat_s = self.clock()
+
+        async def landed():
+            async for s in tel.subscribe_landed_state():
+                t.landed_state = s.name
+
+        async def battery():
+            async for b in tel.subscribe_battery():
+                pct = float(b.remaining_percent)
+                t.battery_frac = pct / 100.0 if math.isfinite(pct) else math.nan
+
+        async def health():
+            async for ok in tel.subscribe_health_all_ok():
+                t.health_all_ok = bool(ok)
+
+        async def connected():
+            async for c in self.system.is_connected_state():
+                t.connected = bool(c)
+
+        for fn in (pos_vel, attitude, armed, in_air, mode, landed, battery, health, connected):
+            self._tasks.append(asyncio.create_task(fn(), name=f"telemetry-{fn.__name__}"))
+
+    async def wait_until(self, cond: Callable[[], bool], timeout_s: float, what: str) -> None:
+        t0 = self.clock()
+        while not cond():
+            if self.clock() - t0 > timeout_s:
+                raise VehicleLinkError(f"timed out after {timeout_s:g} s waiting for {what}")
+            await asyncio.sleep(0.02)
+
+    async def wait_healthy(self) -> None:
+        await self.wait_until(lambda: self.telemetry.health_all_ok
+                              and self.telemetry.t_position_s is not None,
+                              self.cfg.health_timeout_s,
+                              "vehicle health (gyro, accel, mag, local/global position, home)")
+
+    # -- parameters -------------------------------------------------------------------------
+    async def configure_params(self, hover_thrust_norm: float) -> dict[str, float]:
+        """Set the failsafe parameters the flight relies on, read them back, check the hover
+        thrust against the controller's model. Returns what was read."""
+        from mavsdk.asyncio.plugins.param import ParamAsync
+        param = ParamAsync(self.system)
+        p = self.cfg.params
+        timeout = self.cfg.command_timeout_s
+        try:
+            await asyncio.wait_for(param.set_param_float("COM_OF_LOSS_T", p.com_of_loss_t_s),
+                                   timeout)
+            await asyncio.wait_for(param.set_param_int("COM_OBL_RC_ACT", p.com_obl_rc_act),
+                                   timeout)
+            read = {
+                "COM_OF_LOSS_T": await asyncio.wait_for(
+                    param.get_param_float("COM_OF_LOSS_T"), timeout),
+                "COM_OBL_RC_ACT": float(await asyncio.wait_for(
+                    param.get_param_int("COM_OBL_RC_ACT"), timeout)),
+                "MPC_THR_HOVER": await asyncio.wait_for(
+                    param.get_param_float("MPC_THR_HOVER"), timeout),
+            }
+        except Exception as exc:  # noqa: BLE001 - any failure here stops the flight
+            raise VehicleLinkError(f"PX4 parameters could not be set or read: {exc!r}") from None
+        if not math.isclose(read["COM_OF_LOSS_T"], p.com_of_loss_t_s, abs_tol=1e-3) \
+                or int(read["COM_OBL_RC_ACT"]) != p.com_obl_rc_act:
+            raise VehicleLinkError(f"PX4 did not keep the failsafe parameters: read {read}")
+        if p.thr_hover_tolerance > 0 and \
+                abs(read["MPC_THR_HOVER"] - hover_thrust_norm) > p.thr_hover_tolerance:
+            raise VehicleLinkError(
+                f"PX4 MPC_THR_HOVER = {read['MPC_THR_HOVER']:.3f} but the controller's "
+                f"vehicle.hover_thrust_norm = {hover_thrust_norm:.3f} (tolerance "
+                f"{p.thr_hover_tolerance:g}): fix the flight config")
+        return read
+
+    # -- commands ---------------------------------------------------------------------------
+    async def _command_long(self, command: int, *params: float) -> int:
+        from mavsdk.plugins.mavlink_direct import MavlinkMessage
+        p = list(params) + [0.0] * (7 - len(params))
+        fields = {"target_system": self._target_sys, "target_component": 1,
+                  "command": command, "confirmation": 0}
+        fields.update({f"param{i + 1}": float(v) for i, v in enumerate(p)})
+        msg = MavlinkMessage(message_name="COMMAND_LONG", target_system_id=self._target_sys,
+                             target_component_id=1, fields_json=json.dumps(fields))
+        try:
+            ack = await asyncio.wait_for(self._direct.send_command(msg),
+                                         self.cfg.command_timeout_s)
+        except TimeoutError:
+            raise VehicleLinkError(f"no COMMAND_ACK for command {command} within "
+                                   f"{self.cfg.command_timeout_s:g} s") from None
+        except Exception as exc:  # noqa: BLE001 - MavlinkDirectError (TIMEOUT, NO_SYSTEM …)
+            raise VehicleLinkError(f"command {command} failed: {exc}") from None
+        try:
+            return int(json.loads(ack.fields_json)["result"])
+        except (ValueError, KeyError, TypeError):
+            raise VehicleLinkError(f"no COMMAND_ACK for command {command}") from None
+
+    async def _action(self, name: str) -> None:
+        from mavsdk.asyncio.plugins.action import ActionAsync
+        action = ActionAsync(self.system)
+        try:
+            await asyncio.wait_for(getattr(action, name)(), self.cfg.command_timeout_s)
+        except Exception as exc:  # noqa: BLE001 - MAVSDK raises ActionError and timeouts
+            raise VehicleLinkError(f"vehicle refused {name}: {exc}") from None
+
+    async def arm(self) -> None:
+        await self._action("arm")
+
+    async def takeoff(self, altitude_m: float | None = None) -> None:
+        from mavsdk.asyncio.plugins.action import ActionAsync
+        action = ActionAsync(self.system)
+        alt = self.cfg.takeoff_altitude_m if altitude_m is None else altitude_m
+        with contextlib.suppress(Exception):
+            await asyncio.wait_for(action.set_takeoff_altitude(alt), self.cfg.command_timeout_s)
+        await self._action("takeoff")
+
+    async def land(self) -> None:
+        await self._action("land")
+
+    async def hold(self) -> None:
+        result = await self._command_long(MAV_CMD_DO_SET_MODE,
+                                          MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | 128,
+                                          PX4_MAIN_MODE_AUTO, PX4_SUB_MODE_AUTO_LOITER)
+        if result != MAV_RESULT_ACCEPTED:
+            raise VehicleLinkError(f"vehicle refused hold (MAV_RESULT {result})")
+
+    def hold_nowait(self) -> None:
+        """DO_SET_MODE hold, fire-and-forget: callable from any thread, needs no event loop.
+
+        For the loop watchdog: when the control loop is frozen nothing may wait on it."""
+        from mavsdk.plugins.mavlink_direct import MavlinkMessage
+        fields = {"target_system": self._target_sys, "target_component": 1,
+                  "command": MAV_CMD_DO_SET_MODE, "confirmation": 0,
+                  "param1": float(MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | 128),
+                  "param2": float(PX4_MAIN_MODE_AUTO), "param3": float(PX4_SUB_MODE_AUTO_LOITER),
+                  "param4": 0.0, "param5": 0.0, "param6": 0.0, "param7": 0.0}
+        msg = MavlinkMessage(message_name="COMMAND_LONG", target_system_id=self._target_sys,
+                             target_component_id=1, fields_json=json.dumps(fields))
+        if self._direct is not None:
+            self._direct._plugin.send_message(msg)
+
+    async def disarm(self) -> None:
+        await self._action("disarm")
+
+    async def kill(self) -> None:
+        await self._action("kill")
+
+    async def start_offboard(self, setpoint: Callable[[], tuple[np.ndarray, float]]) -> None:
+        """Stream ``setpoint()`` (q ENU/FLU, thrust_norm) for the pre-stream time, then switch
+        to OFFBOARD and wait until the heartbeat shows it."""
+        t_end = self.clock() + self.cfg.offboard_prestream_s
+        while self.clock() < t_end:
+            self.send_attitude(*setpoint())
+            await asyncio.sleep(0.02)
+        result = await self._command_long(MAV_CMD_DO_SET_MODE,
+                                          MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | 128,
+                                          PX4_MAIN_MODE_OFFBOARD)
+        if result != MAV_RESULT_ACCEPTED:
+            raise VehicleLinkError(f"vehicle refused OFFBOARD (MAV_RESULT {result})")
+
+        async def keep_streaming_until_offboard():
+            t0 = self.clock()
+            while self.telemetry.flight_mode != "OFFBOARD":
+                if self.clock() - t0 > self.cfg.command_timeout_s:
+                    raise VehicleLinkError("vehicle accepted OFFBOARD but its heartbeat does "
+                                           f"not show it (mode {self.telemetry.flight_mode})")
+                self.send_attitude(*setpoint())
+                await asyncio.sleep(0.02)
+        await keep_streaming_until_offboard()
+
+    def send_attitude(self, q_enu_flu_wxyz: np.ndarray, thrust_norm: float) -> None:
+        """One SET_ATTITUDE_TARGET: R_p (body FLU → world ENU) as PX4's FRD → NED quaternion.
+
+        Not awaited: MAVSDK queues the message; a 100 Hz loop never waits on the network.
+        """
+        from mavsdk.plugins.mavlink_direct import MavlinkMessage
+        q = quat_enu_flu_to_ned_frd(q_enu_flu_wxyz)
+        fields = {
+            "time_boot_ms": int(self.clock() * 1000) & 0xFFFFFFFF,
+            "target_system": self._target_sys, "target_component": 1,
+            "type_mask": ATTITUDE_TARGET_IGNORE_RATES,
+            "q": [float(q[0]), float(q[1]), float(q[2]), float(q[3])],
+            "body_roll_rate": 0.0, "body_pitch_rate": 0.0, "body_yaw_rate": 0.0,
+            "thrust": float(thrust_norm), "thrust_body": [0.0, 0.0, 0.0],
+        }
+        msg = MavlinkMessage(message_name="SET_ATTITUDE_TARGET",
+                             target_system_id=self._target_sys, target_component_id=1,
+                             fields_json=json.dumps(fields))
+        self._direct._plugin.send_message(msg)  # synchronous enqueue in the native binding
+        self.sent_setpoints += 1

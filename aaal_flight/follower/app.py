@@ -1,0 +1,663 @@
+"""The flight application: the control core flown through MAVSDK behind the safety supervisor.
+
+Tasks, each with one owner (DESIGN.md): vehicle telemetry (``VehicleLink``), the pose source,
+the control loop (this module: estimator → controller → supervisor → vehicle, then the log),
+the ground link. A watchdog *thread* watches the control loop's heartbeat and switches PX4 to
+hold if the loop goes silent, without the loop's help; and since setpoints are sent by the
+loop itself (no MAVSDK resender), a dead process leaves nothing streaming and PX4's own
+offboard-loss failsafe takes over.
+
+Every way out — landing done, supervisor abort, operator command, Ctrl-C/SIGTERM, a crashed
+task — ends in a defined vehicle action (disarmed on the pad, PX4 land, or hold) and a closed
+log with a summary event.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import dataclasses
+import math
+import signal
+import threading
+import time
+from collections.abc import Awaitable, Callable
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from aaal_flight.core.controller import Controller
+from aaal_flight.core.types import AttitudeThrustCommand, ControllerRecord, FollowerState
+from aaal_flight.edges.pose_sources import CameraSource, MocapSource, PoseSource, PoseSourceError
+from aaal_flight.edges.state_history import StateHistory
+from aaal_flight.edges.vehicle_link import VehicleLink, VehicleLinkError
+from aaal_flight.follower.config import FlightConfig
+from aaal_flight.log.writer import FlightLog, flatten, new_flight_dir
+from mocap.base.frames import quat_from_yaw, tilt_rad, yaw_of
+from safety.actions import Action, Operator
+from safety.messages import SupervisorInput, SupervisorOutput
+from safety.preflight import PreflightInput, preflight
+from safety.supervisor import Supervisor
+
+
+class FlightAborted(RuntimeError):
+    """The flight stopped before its landing sequence (a clear message); the shutdown lands
+    whatever is in the air."""
+
+
+@dataclass
+class FlightResult:
+    """The summary of one flight, the same keys as ``aaal sim --json`` where they apply."""
+
+    landed: bool = False
+    landing_time_s: float | None = None
+    touchdown_error_m: float | None = None
+    touchdown_vz_m_s: float | None = None
+    max_tilt_deg: float = 0.0
+    reason: str = ""
+    supervisor_actions: dict[str, int] = field(default_factory=dict)
+    log_dir: str = ""
+    ticks: int = 0
+    loop_period_p99_ms: float | None = None
+    log_failed: str | None = None  # why the flight log stopped writing, if it did
+    log_lost_rows: int = 0
+    # the pose source's counters at the end (frames processed/detected/skipped, detections
+    # placed with a held attitude, mocap samples rejected …): the numbers behind "pose lost"
+    source_counters: dict[str, int] = field(default_factory=dict)
+
+    def as_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+
+_Q_UNUSED = np.array([1.0, 0.0, 0.0, 0.0])
+
+
+class LoopWatchdog:
+    """A thread that switches the vehicle to hold when the control loop stops beating."""
+
+    def __init__(self, timeout_s: float, on_freeze: Callable[[], None]) -> None:
+        self.timeout_s = timeout_s
+        self._on_freeze = on_freeze
+        self._beat = time.monotonic()
+        self._stop = threading.Event()
+        self.fired = 0
+        self._armed = False
+        self._thread = threading.Thread(target=self._run, name="loop-watchdog", daemon=True)
+
+    def start(self) -> None:
+        self._thread.start()
+
+    def beat(self) -> None:
+        self._beat = time.monotonic()
+        self._armed = True
+
+    def disarm(self) -> None:
+        self._armed = False
+
+    def stop(self) -> None:
+        self._stop.set()
+        self._thread.join(timeout=1.0)
+
+    def _run(self) -> None:
+        while not self._stop.wait(self.timeout_s / 5):
+            if self._armed and time.monotonic() - self._beat > self.timeout_s:
+                self._armed = False  # once per freeze; the loop re-arms when it beats again
+                self.fired += 1
+                try:
+                    self._on_freeze()
+                except Exception:  # noqa: BLE001 - the watchdog must survive anything
+                    pass
+
+
+class FlightApp:
+    """One flight. ``await FlightApp(cfg).run()`` → :class:`FlightResult`."""
+
+    def __init__(self, cfg: FlightConfig, *, clock: Callable[[], float] = time.monotonic,
+                 log_dir: str | Path | None = None, label: str = "flight",
+                 carrier_path_enu_m: np.ndarray | None = None,
+                 operator_queue: asyncio.Queue | None = None,
+                 start_gate: Callable[[], Awaitable[None]] | None = None,
+                 approach_gate: Callable[[], bool] | None = None) -> None:
+        self.cfg = cfg
+        self.clock = clock
+        self.history = StateHistory(span_s=2.0)
+        self.controller = Controller(cfg.controller)
+        self.supervisor = Supervisor(cfg.safety)
+        self.link = VehicleLink(cfg.vehicle, clock=clock, on_position=self._on_position,
+                                on_attitude=self.history.add_attitude)
+        self.source: PoseSource = (CameraSource(cfg.camera, self.history, clock)
+                                   if cfg.source == "camera"
+                                   else MocapSource(cfg.mocap, self.history, clock))
+        self.ground = None
+        if cfg.ground.enabled:
+            from aaal_flight.ground.link import GroundLink
+            self.ground = GroundLink(cfg.ground, clock=clock)
+        self._log_root = Path(log_dir) if log_dir is not None else Path(cfg.log.dir)
+        self._label = label
+        self.log: FlightLog | None = None
+        self.result = FlightResult()
+        self._carrier_path = carrier_path_enu_m
+        self._operator_queue = operator_queue
+        self._start_gate = start_gate  # awaited after take-off, before offboard (dry run)
+        # polled each tick: until it says yes, the follower synchronizes (q = 0) and does not
+        # descend (the dry run's camera flight tracks the carrier through its ω ramp first)
+        self._approach_gate = approach_gate
+        self._signal_abort = False
+        self._tasks: list[asyncio.Task] = []
+        self._main_task: asyncio.Task | None = None
+        self._loop_running = False
+        self._cancelled_by_signal = False
+        self._shut_down = False
+        # set when the app ended the flight in a deliberate vehicle state (disarmed on the pad,
+        # PX4 land/kill asked, PX4's own failsafe or a pilot took over); otherwise the
+        # shutdown asks PX4 to land whatever is still in the air
+        self._final_action: str | None = None
+        self._offboard_seen = False
+        self._converged_once = False
+        self._log_failure_told = False
+        self._closers: list[Callable[[], object]] = []
+        self.external_vision = None
+        self._t_landing_start: float | None = None
+        self._q_prev = 0
+        self._action_counts: dict[str, int] = {}
+        self._last_action = Action.NONE
+        self._last_triggers: tuple = ()
+        self.watchdog = LoopWatchdog(cfg.landing.loop_freeze_s, self._freeze_hold)
+        self._t_not_offboard: float | None = None
+
+    # -- telemetry hook (event loop) ------------------------------------------------------
+    def _on_position(self, t_s: float, p_enu_m: np.ndarray, v_enu_m_s: np.ndarray) -> None:
+        # the attitude of a position sample is unused: the history keeps its own (add_attitude)
+        self.history.add_position(FollowerState(t_s, p_enu_m, v_enu_m_s, _Q_UNUSED))
+
+    def _freeze_hold(self) -> None:
+        """Watchdog thread: the loop is silent; ask PX4 to hold (no await, no loop needed)."""
+        self.link.hold_nowait()
+
+    def _event(self, kind: str, **fields: Any) -> None:
+        t = self.clock()
+        if self.log is not None:
+            self.log.event(kind, t, **fields)
+        if self.ground is not None:
+            self.ground.publish_event(kind, str(fields.get("text", kind)), fields)
+
+    # -- the flight -------------------------------------------------------------------------
+    async def run(self) -> FlightResult:
+        cfg = self.cfg
+        self.log = FlightLog(new_flight_dir(self._log_root, self._label),
+                             meta={"config": asdict(cfg), "t_start_s": self.clock()},
+                             fsync_period_s=cfg.log.fsync_period_s, clock=self.clock)
+        self.result.log_dir = str(self.log.dir)
+        loop = asyncio.get_running_loop()
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            with contextlib.suppress(NotImplementedError, RuntimeError, ValueError):
+                loop.add_signal_handler(sig, self._on_signal, sig)
+        self._main_task = asyncio.current_task()
+        try:
+            if self.ground is not None:
+                self._tasks.append(asyncio.create_task(self.ground.run(), name="ground-link"))
+            await self._connect()
+            await self._start_external_vision()
+            await self._start_source()
+            self._preflight()
+            await self._arm_and_take_off()
+            await self._offboard()
+            self.watchdog.start()
+            await self._control_loop()
+        except FlightAborted as exc:
+            self.result.reason = str(exc)
+            self._event("aborted_before_flight", text=str(exc))
+        except (VehicleLinkError, PoseSourceError) as exc:
+            self.result.reason = str(exc)
+            self._event("error", text=str(exc))
+        except asyncio.CancelledError:
+            if not self._cancelled_by_signal:
+                self.result.reason = self.result.reason or "cancelled"
+                raise
+            # our own signal handler cancelled the flight: shut down and report, do not raise
+            if self._main_task is not None:
+                self._main_task.uncancel()
+            self.result.reason = self.result.reason or "signal: flight stopped"
+        except Exception as exc:  # noqa: BLE001 - a crash still ends in a vehicle action
+            self.result.reason = f"crash: {type(exc).__name__}: {exc}"
+            self._event("crash", text=self.result.reason)
+        finally:
+            if not self._shut_down:
+                await self._shutdown()
+        return self.result
+
+    def _on_signal(self, sig: int) -> None:
+        """SIGINT/SIGTERM. In the control loop the first one asks the supervisor to land and
+        the flight ends through it; before the loop (connect … offboard) there is no landing
+        to fly, so the flight stops at once and the shutdown lands whatever is in the air. A
+        second signal stops waiting in any phase."""
+        name = signal.Signals(sig).name
+        if self._shut_down:  # the shutdown lands and closes the log: let it finish
+            return
+        first = not self._signal_abort
+        self._signal_abort = True
+        if first and self._loop_running:
+            self._event("signal", text=f"signal {name}: land")
+            return
+        self._event("signal", text=f"signal {name}: stopping now")
+        self._cancelled_by_signal = True
+        if self._main_task is not None and not self._main_task.done():
+            self._main_task.cancel()
+
+    async def _connect(self) -> None:
+        self._event("connect", text=f"connecting to {self.cfg.vehicle.url}")
+        await self.link.connect()
+        await self.link.wait_healthy()
+        # BATTERY_STATUS comes at 1 Hz or less: give it its time before the pre-flight check
+        # refuses an unknown battery
+        with contextlib.suppress(VehicleLinkError):
+            await self.link.wait_until(lambda: math.isfinite(self.link.telemetry.battery_frac),
+                                       3.0, "battery telemetry")
+        read = await self.link.configure_params(self.cfg.controller.vehicle.hover_thrust_norm)
+        self._event("params", text="PX4 parameters set", params=read)
+
+    async def _start_external_vision(self) -> None:
+        """Forward the follower's own mocap pose to PX4 (EKF2 external vision), if enabled."""
+        ev = self.cfg.external_vision
+        if not ev.enabled:
+            return
+        from mavsdk.asyncio.plugins.mocap import MocapAsync
+
+        from aaal_flight.edges.external_vision import ExternalVisionForwarder
+        from mocap.streams.zenoh_io import PoseSubscriber, open_session
+        z = self.cfg.mocap.zenoh
+        try:
+            session = await asyncio.to_thread(open_session, z)
+        except Exception as exc:  # noqa: BLE001 - zenoh raises its own error types
+            raise PoseSourceError(f"external vision: cannot open Zenoh: {exc}") from None
+        sub = PoseSubscriber(session, keys=z.keys, bodies=[ev.body], clock=self.clock)
+        self._closers.append(sub.close)
+        self._closers.append(session.close)
+        fwd = ExternalVisionForwarder(sub.latest, MocapAsync(self.link.system).set_odometry, ev,
+                                      clock=self.clock)
+        self.external_vision = fwd
+        self._tasks.append(asyncio.create_task(fwd.run(), name="external-vision"))
+        self._event("external_vision", text=f"forwarding {ev.body!r} to PX4 at "
+                                             f"{ev.rate_hz:g} Hz")
+
+    async def _start_source(self) -> None:
+        await self.source.start()
+        self._tasks.append(asyncio.create_task(self._pump_source(), name="pose-source"))
+
+    async def _pump_source(self) -> None:
+        """Feed measurements to the estimator as they arrive (not only at control ticks)."""
+        while True:
+            for m in self.source.drain():
+                self.controller.measure(m, t_now_s=self.clock())
+            await asyncio.sleep(0.002)
+
+    def _preflight(self) -> None:
+        tel = self.link.telemetry
+        now = self.clock()
+        est = self.controller.estimator.estimate(now)
+        path = self._carrier_path
+        if path is None:
+            path = (np.array([est.p_enu_m]) if est is not None
+                    else np.array([tel.p_enu_m]))
+        failures = preflight(self.cfg.safety, PreflightInput(
+            start_enu_m=tel.p_enu_m, carrier_path_enu_m=path,
+            estimator_converged=True,  # checked again before offboard (needs measurements)
+            link_ok=tel.connected,
+            telemetry_age_s=(now - tel.t_position_s) if tel.t_position_s is not None
+            else math.inf,
+            battery_frac=tel.battery_frac))
+        if failures:
+            raise FlightAborted("pre-flight checks failed: " + "; ".join(map(str, failures)))
+        self._event("preflight", text="pre-flight checks passed")
+
+    async def _arm_and_take_off(self) -> None:
+        v = self.cfg.vehicle
+        tel = self.link.telemetry
+        if not tel.armed:
+            if v.arm == "operator":
+                self._event("wait_arm", text="waiting for the operator to arm")
+                await self.link.wait_until(lambda: tel.armed, 120.0, "the operator to arm")
+            else:
+                await self.link.arm()
+                self._event("armed", text="armed")
+        if tel.p_enu_m[2] < v.takeoff_altitude_m - 0.3:
+            await self.link.takeoff(v.takeoff_altitude_m)
+            await self.link.wait_until(lambda: tel.p_enu_m[2] > v.takeoff_altitude_m - 0.2,
+                                       30.0, f"take-off to {v.takeoff_altitude_m:g} m")
+            await asyncio.sleep(1.0)  # settle in hold
+            self._event("takeoff", text=f"at {tel.p_enu_m[2]:.2f} m")
+
+    def _hover_setpoint(self) -> tuple[np.ndarray, float]:
+        return (quat_from_yaw(yaw_of(self.link.telemetry.q_wxyz)),
+                self.cfg.controller.vehicle.hover_thrust_norm)
+
+    async def _offboard(self) -> None:
+        if self._start_gate is not None:
+            self._event("wait_gate", text="waiting for the start gate")
+            await self._start_gate()
+        est_deadline = self.clock() + 5.0
+        while not self.controller.estimator.converged:
+            if self.clock() > est_deadline:
+                raise FlightAborted("the carrier estimator did not converge within 5 s "
+                                    "(no or poor carrier measurements)")
+            await asyncio.sleep(0.05)
+        if self.cfg.landing.start == "operator":
+            await self._wait_start_command()
+        await self.link.start_offboard(self._hover_setpoint)
+        self._t_landing_start = self.clock()
+        self._event("offboard", text="offboard attitude control: landing sequence started")
+
+    async def _wait_start_command(self) -> None:
+        """Hover (PX4 holds after the take-off) until the operator's start_landing.
+
+        Every other command is acted on here too, not dropped: the ground link has already
+        acked it as accepted, so an abort the operator sent while waiting must land the
+        vehicle, and a kill must kill it (found in review: this loop used to discard them).
+        """
+        self._event("wait_start", text="waiting for the operator's start_landing")
+        while True:
+            op = Operator.NONE
+            start = False
+            for c in self._take_commands():
+                self._event("operator", text=f"operator: {c} (before the landing started)")
+                start = start or c == "start_landing"
+                op = max(op, _OPERATOR.get(c, Operator.NONE), key=_SEVERITY.index)
+            if op is Operator.KILL:
+                await self._terminal("kill")
+                raise FlightAborted("operator kill before the landing started")
+            if op is Operator.LAND:
+                # the shutdown lands whatever is in the air and not left in a deliberate state
+                raise FlightAborted("operator abort before the landing started: land")
+            if start and op is not Operator.HOLD:  # a hold in the same breath keeps waiting
+                return
+            if self._signal_abort:
+                raise FlightAborted("signal before the landing started")
+            await asyncio.sleep(0.05)
+
+    def _take_commands(self) -> list[str]:
+        """Operator commands since the last call: the ground link's, then the local queue's."""
+        cmds: list[str] = []
+        if self.ground is not None:
+            cmds += [c.kind.value for c in self.ground.take_commands()]
+        if self._operator_queue is not None:
+            while not self._operator_queue.empty():
+                cmds.append(str(self._operator_queue.get_nowait()))
+        return cmds
+
+    def _operator(self) -> Operator:
+        op = Operator.NONE
+        for c in self._take_commands():
+            self._event("operator", text=f"operator: {c}")
+            # the most severe command of the tick wins
+            op = max(op, _OPERATOR.get(c, Operator.NONE), key=_SEVERITY.index)
+        return op
+
+    async def _control_loop(self) -> None:
+        self._loop_running = True
+        cfg = self.cfg
+        period = 1.0 / cfg.controller.rate_hz
+        t_next = self.clock()
+        t_prev_tick: float | None = None
+        periods: list[float] = []
+        touchdown_since: float | None = None
+        t_end = self.clock() + cfg.landing.max_flight_s
+        while True:
+            t_next += period
+            delay = t_next - self.clock()
+            if delay > 0:
+                await asyncio.sleep(delay)
+            else:
+                t_next = self.clock()  # late: do not try to catch up with a burst
+            t = self.clock()
+            self.watchdog.beat()
+            self._check_tasks()
+            if t_prev_tick is not None:
+                periods.append(t - t_prev_tick)
+            t_prev_tick = t
+            tel = self.link.telemetry
+            follower = tel.follower_state(t)
+            approach = self._approach_gate is None or self._approach_gate()
+            cmd, rec = self.controller.step(follower, approach_allowed=approach)
+            status = self.source.status()
+            op = self._operator()
+            if t > t_end:
+                self._signal_abort = True  # a flight that never ends is a failure: land
+                self.result.reason = self.result.reason or "max flight time"
+            touching = cmd.landed
+            if touching:
+                # q = 2: set the follower down on the pad, level, at reduced thrust — a command
+                # the supervisor shapes like any other
+                q_level, hover = self._hover_setpoint()
+                cmd = dataclasses.replace(
+                    cmd, q_wxyz=q_level, thrust_norm=hover * cfg.landing.touchdown_thrust_frac)
+            out = self.supervisor.step(SupervisorInput(
+                t_s=t, p_enu_m=follower.p_enu_m, v_enu_m_s=follower.v_enu_m_s,
+                q_wxyz=follower.q_wxyz, cmd_q_wxyz=cmd.q_wxyz, cmd_thrust_norm=cmd.thrust_norm,
+                # the pose the *estimator* got (a dead pump or refused measurements show here)
+                cmd_t_s=cmd.t_s, t_pose_s=t - rec.meas_age_s,
+                t_camera_s=status.get("t_camera_s"), t_marker_s=status.get("t_marker_s"),
+                t_telemetry_s=tel.t_position_s, armed=tel.armed, link_ok=tel.connected,
+                ground_link_ok=True if self.ground is None else self.ground.connected,
+                logic_q=rec.q, t_landing_start_s=self._t_landing_start,
+                # converged once is enough in flight: a short data gap inflates the covariance
+                # and would hold the landing for good at a steady duty cycle of gaps (aaal
+                # faults, mocap intermittent); gaps are the pose watchdogs' business
+                estimator_converged=self._estimator_converged(),
+                battery_frac=tel.battery_frac, operator=op, signal_abort=self._signal_abort))
+            self._note_supervisor(out)
+            done = await self._act(out, cmd, rec, follower, touching)
+            if touching and touchdown_since is None:
+                touchdown_since = t
+                self._touchdown(rec, follower)
+            self._log_tick(t, follower, cmd, rec, out, status)
+            if self.ground is not None:
+                self.ground.publish_telemetry(self._telemetry(rec, out), t)
+            self.result.ticks += 1
+            self.result.max_tilt_deg = max(self.result.max_tilt_deg,
+                                           math.degrees(tilt_rad(follower.q_wxyz)))
+            if done:
+                break
+            if touchdown_since is not None and self._landed_on_pad():
+                await self._finish_touchdown()
+                break
+            if touchdown_since is not None \
+                    and t - touchdown_since > cfg.landing.touchdown_timeout_s:
+                self._event("touchdown_timeout", text="no touchdown seen: PX4 land")
+                await self._terminal("land")
+                break
+            if self._left_offboard(t):
+                break
+        self._loop_running = False
+        self.watchdog.disarm()
+        if periods:
+            self.result.loop_period_p99_ms = float(np.percentile(periods, 99) * 1000)
+
+    def _left_offboard(self, t: float) -> bool:
+        """PX4 left OFFBOARD by itself (the watchdog's hold, COM_OF_LOSS_T, a GCS or RC switch):
+        it ignores our setpoints now, so the flight ends and PX4 keeps its mode. Without this
+        the loop went on "landing" for minutes against a vehicle in Hold (found by aaal faults:
+        loop frozen, offboard refused at q = 1)."""
+        mode = self.link.telemetry.flight_mode
+        if mode == "OFFBOARD":
+            self._t_not_offboard = None
+            self._offboard_seen = True
+            return False
+        if self._t_not_offboard is None:
+            self._t_not_offboard = t
+        if t - self._t_not_offboard < 0.1:  # one heartbeat's worth of doubt
+            return False
+        if not self._offboard_seen and t - self._t_not_offboard < 3.0:
+            return False  # right after DO_SET_MODE: the heartbeat may not show it yet
+        if not self.watchdog.fired:
+            self._final_action = f"px4:{mode}"  # PX4's failsafe or a pilot: leave it theirs
+        self.result.reason = self.result.reason or f"PX4 left offboard (mode {mode})"
+        self._event("offboard_lost", text=f"PX4 left offboard (mode {mode}): flight ended, "
+                    "PX4 keeps its mode", mode=mode)
+        return True
+
+    def _note_supervisor(self, out: SupervisorOutput) -> None:
+        name = out.action.name
+        if out.action != self._last_action or out.activated or out.cleared:
+            self._event("supervisor", text=f"{name}: " + ", ".join(r.message
+                                                                   for r in out.triggers),
+                        action=name, activated=[r.name for r in out.activated],
+                        cleared=[r.name for r in out.cleared])
+            if out.action != self._last_action:
+                self._action_counts[name] = self._action_counts.get(name, 0) + 1
+        self._last_action = out.action
+
+    async def _act(self, out: SupervisorOutput, cmd: AttitudeThrustCommand,
+                   rec: ControllerRecord, follower: FollowerState, touching: bool) -> bool:
+        """Send what the supervisor decided; True when the flight is over."""
+        if out.action == Action.KILL:
+            self._event("kill", text="supervisor KILL: disarm")
+            await self._terminal("kill")
+            self.result.reason = self.result.reason or "kill: " + _reasons(out)
+            return True
+        if out.action == Action.LAND:
+            self._event("land", text="supervisor LAND: PX4 land mode")
+            await self._terminal("land")
+            self.result.reason = self.result.reason or "abort: " + _reasons(out)
+            return True
+        self.link.send_attitude(out.q_wxyz, out.thrust_norm)
+        # what was really sent: the controller's command shaped (anti-windup input), or
+        # replaced — a hold, or the touchdown's level set-down — which freezes the compensators
+        self.controller.applied(out.q_wxyz, out.thrust_norm,
+                                overridden=touching or out.source != "controller")
+        return False
+
+    async def _terminal(self, action: str) -> None:
+        """A vehicle command that ends the flight (land, kill, disarm, hold). The loop watchdog
+        stands down first: a slow acknowledgement must not look like a frozen loop and have
+        the watchdog's hold override what was just asked."""
+        self.watchdog.disarm()
+        self._final_action = action
+        with contextlib.suppress(VehicleLinkError):
+            await getattr(self.link, action)()
+
+    def _estimator_converged(self) -> bool:
+        self._converged_once = self._converged_once or self.controller.estimator.converged
+        return self._converged_once
+
+    def _check_tasks(self) -> None:
+        """A task that died (pose pump, ground link, external vision) ends the flight through
+        the crash path, which lands: nothing may fail silently."""
+        for task in self._tasks:
+            if task.done() and not task.cancelled() and task.exception() is not None:
+                raise RuntimeError(f"task {task.get_name()} failed: {task.exception()!r}")
+
+    def _touchdown(self, rec: ControllerRecord, follower: FollowerState) -> None:
+        e = rec.e_p
+        self.result.touchdown_error_m = float(math.hypot(e[0], e[1]))
+        self.result.touchdown_vz_m_s = float(follower.v_enu_m_s[2]
+                                             - rec.target.v_enu_m_s[2])
+        if self._t_landing_start is not None:
+            self.result.landing_time_s = rec.t_s - self._t_landing_start
+        self._event("q2", text=f"q = 2: touchdown, planar error {self.result.touchdown_error_m:.3f}"
+                    " m", e_p=e)
+
+    def _landed_on_pad(self) -> bool:
+        tel = self.link.telemetry
+        return tel.landed_state == "ON_GROUND" or not tel.in_air
+
+    async def _finish_touchdown(self) -> None:
+        on_landed = self.cfg.vehicle.on_landed
+        self.result.landed = True
+        self.result.reason = self.result.reason or "landed"
+        self._event("landed", text=f"landed on the pad; {on_landed}")
+        await self._terminal(on_landed)
+
+    def _log_tick(self, t: float, f: FollowerState, cmd: AttitudeThrustCommand,
+                  rec: ControllerRecord, out: SupervisorOutput, status: dict) -> None:
+        if self.log is None:
+            return
+        row: dict[str, Any] = {"t_s": t, "q": rec.q}
+        for name, v in (("p_f", f.p_enu_m), ("v_f", f.v_enu_m_s), ("q_f", f.q_wxyz),
+                        ("p_t", rec.target.p_enu_m), ("v_t", rec.target.v_enu_m_s),
+                        ("a_t", rec.target.a_enu_m_s2), ("e_p", rec.e_p), ("e_v", rec.e_v),
+                        ("u_v", rec.u_v), ("u_a", rec.u_a), ("u_a_wanted", rec.u_a_wanted),
+                        ("a_d_hat", rec.a_d_hat), ("cmd_q", cmd.q_wxyz), ("out_q", out.q_wxyz)):
+            flatten(name, v, row)
+        row.update({
+            "cmd_thrust": cmd.thrust_norm, "out_thrust": out.thrust_norm,
+            "tilt_deg": math.degrees(tilt_rad(f.q_wxyz)), "action": out.action.name,
+            "source": out.source, "triggers": "|".join(r.name for r in out.triggers),
+            "t_pose_s": status.get("t_pose_s"), "t_telemetry_s": self.link.telemetry.t_position_s,
+            "flight_mode": self.link.telemetry.flight_mode, "armed": int(self.link.telemetry.armed),
+        })
+        self.log.tick(row)
+        if self.log.failed and not self._log_failure_told:
+            self._log_failure_told = True  # the operator must know the log stopped
+            if self.ground is not None:
+                self.ground.publish_event("log_failed", f"flight log stopped: {self.log.failed}")
+
+    def _telemetry(self, rec: ControllerRecord, out: SupervisorOutput) -> dict[str, Any]:
+        """One telemetry sample in the keys of docs/ground-link-schema.json."""
+        tel = self.link.telemetry
+        return {"q": rec.q, "e_p_m": rec.e_p, "e_v_m_s": rec.e_v,
+                "target_p_enu_m": rec.target.p_enu_m, "target_v_enu_m_s": rec.target.v_enu_m_s,
+                "estimator": {"kind": self.cfg.controller.estimator.kind,
+                              "converged": self.controller.estimator.converged},
+                "compensator": {"kind": self.cfg.controller.compensator.kind,
+                                "a_d_hat_m_s2": rec.a_d_hat},
+                "px4_mode": tel.flight_mode, "armed": tel.armed,
+                "battery_pct": tel.battery_frac * 100.0,
+                "supervisor_action": out.action.name,
+                "supervisor_reason": "; ".join(r.message for r in out.triggers),
+                "p_enu_m": tel.p_enu_m}
+
+    async def _shutdown(self) -> None:
+        self._shut_down = True
+        with contextlib.suppress(Exception):
+            self.watchdog.stop()
+        loop = asyncio.get_running_loop()
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            with contextlib.suppress(NotImplementedError, RuntimeError, ValueError):
+                loop.remove_signal_handler(sig)
+        tel = self.link.telemetry
+        # Whatever is still in the air and was not left in a deliberate state lands: a
+        # failure after take-off, a refused offboard, a signal before the loop, a crash.
+        if tel.armed and tel.in_air and self._final_action is None:
+            self._event("shutdown_land", text=f"flight ended in {tel.flight_mode} in the air: "
+                        "PX4 land")
+            with contextlib.suppress(Exception):
+                await asyncio.wait_for(self.link.land(), self.cfg.vehicle.command_timeout_s)
+        for task in self._tasks:
+            task.cancel()
+        for task in self._tasks:
+            with contextlib.suppress(asyncio.CancelledError, Exception):
+                await task
+        with contextlib.suppress(Exception):
+            await self.source.stop()
+        for close in reversed(self._closers):
+            with contextlib.suppress(Exception):
+                close()
+        if self.external_vision is not None:
+            self._event("external_vision_counters", text="external vision",
+                        counters=asdict(self.external_vision.counters))
+        self.result.supervisor_actions = dict(self._action_counts)
+        with contextlib.suppress(Exception):
+            self.result.source_counters = {k: int(v) for k, v in self.source.status().items()
+                                           if isinstance(v, (int, bool)) and not k.startswith("t_")}
+        if self.watchdog.fired:
+            self.result.supervisor_actions["WATCHDOG_HOLD"] = self.watchdog.fired
+        if self.log is not None:
+            self.result.log_failed = self.log.failed
+            self.result.log_lost_rows = self.log.lost_rows
+            self._event("summary", text=self.result.reason, result=self.result.as_dict())
+            self.log.close()
+        with contextlib.suppress(Exception):
+            await self.link.close()
+
+
+# What each operator command asks of the supervisor, and which wins when several arrive at once
+_OPERATOR = {"hold": Operator.HOLD, "resume": Operator.RESUME, "start_landing": Operator.RESUME,
+             "abort": Operator.LAND, "land": Operator.LAND, "disarm": Operator.KILL,
+             "kill": Operator.KILL}
+_SEVERITY = [Operator.NONE, Operator.RESUME, Operator.HOLD, Operator.LAND, Operator.KILL]
+
+
+def _reasons(out: SupervisorOutput) -> str:
+    return ", ".join(r.message for r in out.triggers) or out.action.name

@@ -1,0 +1,272 @@
+"""The dry run: the whole flight against the stub world, over real MAVLink and real Zenoh.
+
+One command a team runs before every flight (``aaal dry-run``):
+
+1. start the stub world in its own process (``python -m sim_stub run``): follower (system 1)
+   and carrier (system 2) on their own UDP ports, true poses on Zenoh in the ``mocap/`` format
+   and, for the camera source, the follower camera's rendered frames;
+2. run the flight app (``FlightApp``) against it: connect, check, arm, take off;
+3. once the follower is up, fly the carrier through MAVLink with ``aaal carrier``'s flight
+   (``fly_carrier``): take off, move under the follower, wait;
+4. the start gate: the carrier starts its trajectory (ω ramps up); with mocap the landing
+   starts once the carrier is at full speed; with the camera the follower starts tracking at
+   once (the pad must stay in view while the carrier speeds up) but stays in synchronization
+   (q = 0) until the carrier is at full speed: the approach gate;
+5. the follower lands; the carrier is told to land; the stub stops; the report is written.
+
+Only this module and the runner may import ``sim_stub`` (DESIGN.md); here it is the port helper
+and the stub's own command line, run as a subprocess.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import json
+import math
+import os
+import signal
+import subprocess
+import sys
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Literal
+
+import numpy as np
+
+from aaal_flight.follower.app import FlightApp, FlightResult
+from aaal_flight.follower.config import FlightConfig, load_flight_config
+from mocap.scene.trajectory import Carrier, CarrierConfig
+
+DEFAULT_CONFIG = Path(__file__).resolve().parents[2] / "configs" / "dry_run.toml"
+
+
+class DryRunError(RuntimeError):
+    """The dry run could not set its world up (stub, ports, config)."""
+
+
+@dataclass(frozen=True)
+class DryRunOptions:
+    source: Literal["mocap", "camera"] = "mocap"
+    estimator: str | None = None  # None: the config's
+    compensator: str | None = None
+    trajectory: Literal["circle", "figure_eight", "hover"] = "circle"
+    omega_rad_s: float = 0.6
+    radius_m: float = 1.0
+    carrier_altitude_m: float = 1.0
+    ramp_s: float = 3.0
+    config: str = str(DEFAULT_CONFIG)
+    overrides: tuple[str, ...] = ()
+    log_dir: str = "logs"
+    mocap_rate_hz: float = 120.0
+    camera_rate_hz: float = 30.0
+    # each frame reaches the app this long after its capture, as from a real camera and
+    # driver (the benchmark's table 2 camera: 50 ms)
+    camera_latency_s: float = 0.05
+    settle_after_ramp_s: float = 1.0
+    timeout_s: float = 150.0
+
+
+@dataclass
+class DryRunResult:
+    flight: FlightResult
+    carrier: dict = field(default_factory=dict)
+    stub: dict = field(default_factory=dict)
+
+    def as_dict(self) -> dict:
+        d = self.flight.as_dict()
+        d["carrier"] = self.carrier
+        d["stub"] = self.stub
+        return d
+
+
+def _free_port() -> int:
+    from sim_stub.mavlink_vehicle import free_udp_port
+    return free_udp_port()
+
+
+def _free_tcp_port() -> int:
+    import socket
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def _die_with_parent() -> None:
+    """In the child, before exec: be killed when the parent dies (Linux PR_SET_PDEATHSIG), so a
+    dry run killed with SIGKILL leaves no stub world running behind it."""
+    try:
+        import ctypes
+        ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG
+    except (OSError, AttributeError):
+        pass  # not Linux: the --duration limit still ends it
+
+
+class StubProcess:
+    """``python -m sim_stub run`` in a child process, stopped with SIGINT (then SIGKILL)."""
+
+    def __init__(self, base_port: int, zenoh_port: int, mocap_rate_hz: float,
+                 camera_rate_hz: float, max_duration_s: float = 600.0,
+                 camera_latency_s: float = 0.0) -> None:
+        self.args = [sys.executable, "-m", "sim_stub", "run", "--vehicles", "2",
+                     "--duration", f"{max_duration_s:g}",
+                     "--base-port", str(base_port), "--zenoh", "peer",
+                     "--zenoh-listen", str(zenoh_port), "--mocap-rate", f"{mocap_rate_hz:g}",
+                     "--camera-rate", f"{camera_rate_hz:g}",
+                     "--camera-latency-ms", f"{camera_latency_s * 1e3:g}", "--json"]
+        self.proc: subprocess.Popen | None = None
+        self.info: dict = {}
+        self.final: dict = {}
+
+    async def start(self, timeout_s: float = 20.0) -> None:
+        self.proc = subprocess.Popen(self.args, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                                     text=True, start_new_session=True,
+                                     preexec_fn=_die_with_parent)
+        line = await asyncio.wait_for(asyncio.to_thread(self.proc.stdout.readline), timeout_s)
+        try:
+            self.info = json.loads(line)["started"]
+        except (json.JSONDecodeError, KeyError, TypeError):
+            err = self.proc.stderr.read() if self.proc.poll() is not None else ""
+            raise DryRunError(f"the stub world did not start: {line!r} {err[-2000:]}") from None
+
+    async def stop(self) -> None:
+        p = self.proc
+        if p is None or p.poll() is not None:
+            return
+        with contextlib.suppress(ProcessLookupError):
+            os.killpg(p.pid, signal.SIGINT)
+        try:
+            out, _ = await asyncio.wait_for(asyncio.to_thread(p.communicate), 10.0)
+            for line in reversed((out or "").splitlines()):
+                with contextlib.suppress(json.JSONDecodeError):
+                    self.final = json.loads(line)
+                    break
+        except TimeoutError:
+            with contextlib.suppress(ProcessLookupError):
+                os.killpg(p.pid, signal.SIGKILL)
+            await asyncio.to_thread(p.wait)
+
+
+def carrier_config(opts: DryRunOptions) -> CarrierConfig:
+    """The carrier's trajectory, placed so its start point lies under the follower's take-off
+    column (the stub's follower starts at the origin): the camera sees the pad from the start."""
+    r = opts.radius_m
+    kind = "hover" if opts.trajectory == "hover" else opts.trajectory
+    center_x = -r if kind == "circle" else 0.0
+    return CarrierConfig(kind=kind, center_enu_m=(center_x, 0.0, opts.carrier_altitude_m),
+                         radius_m=r, omega_rad_s=opts.omega_rad_s, ramp_s=opts.ramp_s)
+
+
+def flight_config(opts: DryRunOptions, base_port: int, zenoh_port: int) -> FlightConfig:
+    ep = f'["tcp/127.0.0.1:{zenoh_port}"]'
+    ov = [f"vehicle.url=udpin://0.0.0.0:{base_port}", f"mocap.zenoh.connect={ep}",
+          f"camera.zenoh.connect={ep}", f"source={opts.source}"]
+    if opts.estimator:
+        ov.append(f"controller.estimator.kind={opts.estimator}")
+    if opts.compensator:
+        ov.append(f"controller.compensator.kind={opts.compensator}")
+    # SHC is given the carrier's angular rate, as in the thesis
+    if opts.trajectory == "circle" and opts.omega_rad_s > 0:
+        ov.append(f"controller.compensator.shc.omegas_rad_s=[{opts.omega_rad_s}]")
+    if opts.source == "camera":
+        ov += ["safety.watchdog.camera_required=true", "safety.watchdog.marker_required=true"]
+    return load_flight_config(opts.config, ov + list(opts.overrides))
+
+
+def carrier_path(traj: CarrierConfig, n: int = 200) -> np.ndarray:
+    c = Carrier(traj)
+    period = 2 * math.pi / traj.omega_rad_s if traj.omega_rad_s > 0 else 1.0
+    return np.array([c.sample(traj.ramp_s + period * k / n).p_enu_m for k in range(n)])
+
+
+async def dry_run(opts: DryRunOptions, progress: Callable[[str], None] = lambda s: None
+                  ) -> DryRunResult:
+    from aaal_flight.carrier.flight import CarrierFlightConfig, FlightSignals, fly_carrier
+    from aaal_flight.edges.vehicle_link import VehicleLinkConfig
+
+    base_port, zenoh_port = _free_port(), _free_tcp_port()
+    traj = carrier_config(opts)
+    cfg = flight_config(opts, base_port, zenoh_port)  # config errors before anything starts
+    stub = StubProcess(base_port, zenoh_port, opts.mocap_rate_hz,
+                       opts.camera_rate_hz if opts.source == "camera" else 0.0,
+                       max_duration_s=opts.timeout_s + 120.0,
+                       camera_latency_s=opts.camera_latency_s)
+    progress(f"starting the stub world (MAVLink {base_port}/{base_port + 1}, "
+             f"Zenoh tcp/127.0.0.1:{zenoh_port})")
+    signals = FlightSignals()
+    events: dict[str, float] = {}
+
+    def on_carrier_event(kind: str, text: str) -> None:
+        events.setdefault(kind, time.monotonic())
+        progress(f"carrier: {text}")
+
+    carrier_task: asyncio.Task | None = None
+    app: FlightApp | None = None
+
+    async def start_carrier_when_follower_is_up() -> None:
+        nonlocal carrier_task
+        assert app is not None
+        while app.link.telemetry.p_enu_m[2] < cfg.vehicle.takeoff_altitude_m - 0.3 \
+                or not np.isfinite(app.link.telemetry.p_enu_m[2]):
+            await asyncio.sleep(0.05)
+        carrier_task = asyncio.create_task(fly_carrier(
+            VehicleLinkConfig(url=f"udpin://0.0.0.0:{base_port + 1}"), traj,
+            CarrierFlightConfig(), duration_s=opts.timeout_s, signals=signals,
+            on_event=on_carrier_event), name="carrier-flight")
+
+    async def gate() -> None:
+        t0 = time.monotonic()
+        while "ready" not in events:
+            if carrier_task is not None and carrier_task.done():
+                res = carrier_task.result()
+                raise DryRunError(f"carrier flight ended early: {res.outcome}: {res.reason}")
+            if time.monotonic() - t0 > 60.0:
+                raise DryRunError("the carrier did not reach its start point within 60 s")
+            await asyncio.sleep(0.05)
+        signals.start.set()
+        events["start"] = time.monotonic()
+        if opts.source == "mocap":
+            await asyncio.sleep(opts.ramp_s + opts.settle_after_ramp_s)
+            progress("start gate open: landing")
+        else:
+            progress("start gate open: tracking; approach once the carrier is at speed")
+
+    def approach_gate() -> bool:
+        t = events.get("start")
+        return t is not None and time.monotonic() - t >= opts.ramp_s + opts.settle_after_ramp_s
+
+    app = FlightApp(cfg, log_dir=opts.log_dir, label=f"dry-run-{opts.source}",
+                    carrier_path_enu_m=carrier_path(traj), start_gate=gate,
+                    approach_gate=approach_gate if opts.source == "camera" else None)
+    launcher: asyncio.Task | None = None
+    carrier_out: dict = {}
+    try:
+        await stub.start()
+        launcher = asyncio.create_task(start_carrier_when_follower_is_up())
+        progress("follower: connecting, checks, take-off")
+        try:
+            flight = await asyncio.wait_for(app.run(), opts.timeout_s)
+        except TimeoutError:
+            raise DryRunError(f"the flight did not end within {opts.timeout_s:g} s") from None
+    finally:
+        if launcher is not None:
+            launcher.cancel()
+        signals.land.set()
+        if carrier_task is not None:
+            try:
+                res = await asyncio.wait_for(carrier_task, 40.0)
+                carrier_out = res.to_json()
+            except (TimeoutError, Exception) as exc:  # noqa: BLE001 - report, do not mask
+                carrier_out = {"outcome": "unknown", "reason": repr(exc)}
+        await stub.stop()
+    # The stub world has the last word on what physically happened: a landing the app
+    # believes in but the stub saw as a crash (hard or off-pad touchdown) is no landing.
+    for v in stub.final.get("vehicles", []):
+        if v.get("name") == "follower" and v.get("crashed"):
+            crash = [e for e in v.get("events", []) if e.get("kind") == "crash"]
+            flight.landed = False
+            flight.reason = ("the stub world reports a crash: "
+                             + (crash[-1].get("detail", "") if crash else "?"))
+    return DryRunResult(flight=flight, carrier=carrier_out, stub=stub.final)

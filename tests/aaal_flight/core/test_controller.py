@@ -1,0 +1,177 @@
+"""The controller as a whole: config loading, a closed-loop landing, the no-target fallback."""
+
+import math
+
+import numpy as np
+import pytest
+
+from aaal_flight.core.config import CompensatorConfig, ControllerConfig, EstimatorConfig
+from aaal_flight.core.controller import Controller
+from aaal_flight.core.types import FollowerState, TargetMeasurement
+from mocap.base.frames import quat_to_rotmat, tilt_rad
+from mocap.base.tomlconf import ConfigError, build
+from sim_stub.carrier import Carrier, CarrierConfig
+from sim_stub.quadrotor import Quadrotor, QuadrotorParams, QuadrotorState
+
+
+def _fly(cfg: ControllerConfig, omega: float, t_end_s: float = 20.0):
+    """Ideal sensing, the table vehicle, the carrier on a 1 m circle already at speed."""
+    ctl = Controller(cfg)
+    car = Carrier(CarrierConfig(kind="circle", radius_m=1.0, omega_rad_s=omega, ramp_s=0.0))
+    prm = QuadrotorParams()
+    quad = Quadrotor(prm, QuadrotorState.hovering(prm, np.array([2.0, 0.0, 2.0])))
+    t, max_tilt = 0.0, 0.0
+    for _ in range(int(t_end_s / 0.01)):
+        s = car.sample(t)
+        ctl.measure(TargetMeasurement(t, s.p_enu_m, s.v_enu_m_s))
+        st = quad.state
+        cmd, rec = ctl.step(FollowerState(t, st.p_enu_m, st.v_enu_m_s, st.q_wxyz))
+        assert np.all(np.isfinite(cmd.q_wxyz)) and 0.0 <= cmd.thrust_norm <= 1.0
+        if cmd.landed:
+            return t, rec, st.v_enu_m_s - s.v_enu_m_s, max_tilt
+        for _ in range(5):
+            quad.step(0.002, cmd.q_wxyz, cmd.thrust_norm)
+        t += 0.01
+        max_tilt = max(max_tilt, math.degrees(tilt_rad(quad.state.q_wxyz)))
+    pytest.fail(f"no landing within {t_end_s} s: q={rec.q}, e_p={rec.e_p}")
+
+
+def test_that_po_lands_on_a_circling_carrier_with_ideal_sensing():
+    cfg = ControllerConfig(compensator=CompensatorConfig(kind="po"),
+                           estimator=EstimatorConfig(kind="ideal"))
+    t, rec, v_rel, max_tilt = _fly(cfg, omega=1.0)
+    assert rec.q == 2
+    assert math.hypot(rec.e_p[0], rec.e_p[1]) <= 0.15
+    assert abs(v_rel[2]) <= 1.0
+    assert max_tilt <= 50.0
+    # the record is the law: u_v = v_t − γ_q(e_p), e_v = v_f − u_v
+    assert np.allclose(rec.u_v, rec.target.v_enu_m_s - rec.gamma_q)
+
+
+def test_that_no_target_gives_a_level_hover_command():
+    cfg = ControllerConfig(compensator=CompensatorConfig(kind="po"),
+                           estimator=EstimatorConfig(kind="ideal"))
+    ctl = Controller(cfg)
+    cmd, rec = ctl.step(FollowerState(0.0, np.zeros(3), np.zeros(3), np.array([1.0, 0, 0, 0])))
+    assert np.isclose(tilt_rad(cmd.q_wxyz), 0.0)
+    assert np.isclose(cmd.thrust_norm, cfg.vehicle.hover_thrust_norm)
+    assert not cmd.landed and np.all(np.isnan(rec.e_p))
+
+
+def test_that_the_initial_heading_is_held():
+    yaw = 0.7
+    q0 = np.array([math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2)])
+    ctl = Controller(ControllerConfig(compensator=CompensatorConfig(kind="po"),
+                                      estimator=EstimatorConfig(kind="ideal")))
+    ctl.measure(TargetMeasurement(0.0, np.array([3.0, 1.0, 0.0]), np.array([1.0, 0.0, 0.0])))
+    cmd, _ = ctl.step(FollowerState(0.0, np.zeros(3), np.zeros(3), q0))
+    bx = quat_to_rotmat(cmd.q_wxyz)[:, 0]
+    assert np.isclose(math.atan2(bx[1], bx[0]), yaw)
+
+
+@pytest.mark.parametrize("table, key", [
+    ({"compensator": {"kind": "lqr"}}, "controller.compensator.kind"),
+    ({"logic": {"r_m_m": -1.0}}, "controller.logic.r_m_m"),
+    ({"velocity": {"k_v_per_s": [1.0, 2.0]}}, "controller.velocity.k_v_per_s"),
+    ({"rate_hz": 5.0}, "controller.rate_hz"),
+    ({"vehicle": {"mass": 1.0}}, "controller.vehicle.mass"),
+])
+def test_that_a_bad_controller_table_names_its_key(table, key):
+    with pytest.raises(ConfigError) as err:
+        build(ControllerConfig, table, source="scenario.toml", prefix="controller")
+    assert err.value.key == key and err.value.source == "scenario.toml"
+
+
+def test_that_inconsistent_radii_are_refused_at_load():
+    with pytest.raises(ConfigError, match="r_touch_m"):
+        build(ControllerConfig, {"position": {"r_touch_m": 0.4}}, source="s.toml",
+              prefix="controller")
+
+
+def test_that_a_stale_carrier_estimate_stops_the_descent_and_the_landing():
+    """Pad out of view: the estimate is dead reckoning; no touchdown on a ghost pad."""
+    cfg = ControllerConfig(compensator=CompensatorConfig(kind="po"),
+                           estimator=EstimatorConfig(kind="ideal"))
+    ctl = Controller(cfg)
+    q0 = np.array([1.0, 0.0, 0.0, 0.0])
+    ctl.measure(TargetMeasurement(0.0, np.zeros(3), np.zeros(3)))
+    # right over the pad, just above h_a, approach mode: would land on the next step if fresh
+    ctl.step(FollowerState(0.0, np.array([0.0, 0.0, 0.5]), np.zeros(3), q0))
+    assert ctl.q == 1
+    _, rec = ctl.step(FollowerState(1.0, np.array([0.0, 0.0, 0.1]), np.zeros(3), q0))
+    assert rec.q == 1 and rec.meas_age_s == 1.0
+    assert rec.gamma_q[2] == 0.0  # holds height instead of descending
+    ctl.measure(TargetMeasurement(1.0, np.zeros(3), np.zeros(3)))
+    _, rec = ctl.step(FollowerState(1.01, np.array([0.0, 0.0, 0.1]), np.zeros(3), q0))
+    assert rec.q == 2
+
+
+def test_that_a_compensator_copy_of_the_velocity_layer_must_match():
+    with pytest.raises(ConfigError, match="k_v_model_per_s .* must equal velocity.k_v_per_s"):
+        build(ControllerConfig, {"velocity": {"k_v_per_s": [2.0, 2.0, 2.0]},
+                                 "compensator": {"kind": "shc"}}, source="s.toml",
+              prefix="controller")
+    build(ControllerConfig, {"velocity": {"k_v_per_s": [2.0, 2.0, 2.0]},
+                             "compensator": {"kind": "shc",
+                                             "shc": {"k_v_model_per_s": [2.0, 2.0, 2.0]}}})
+
+
+def _ctl():
+    return Controller(ControllerConfig(compensator=CompensatorConfig(kind="po"),
+                                       estimator=EstimatorConfig(kind="kf")))
+
+
+def test_that_non_finite_or_future_measurements_are_refused():
+    ctl = _ctl()
+    assert not ctl.measure(TargetMeasurement(0.0, np.array([np.nan, 0.0, 0.0])))
+    assert not ctl.measure(TargetMeasurement(30.0, np.zeros(3)), t_now_s=0.0)
+    assert ctl.rejected_measurements == 2
+    for k in range(20):  # and the good ones that follow are all taken
+        assert ctl.measure(TargetMeasurement(0.05 * k, np.zeros(3)), t_now_s=0.05 * k)
+    est = ctl.estimator.estimate(1.0)
+    assert np.all(np.isfinite(est.p_enu_m)) and np.allclose(est.p_enu_m, 0.0, atol=1e-3)
+
+
+def test_that_an_overridden_command_does_not_wind_up_the_compensator():
+    """The supervisor holds (sends level hover) for 2 s: told so, PO does not integrate it."""
+    q0 = np.array([1.0, 0.0, 0.0, 0.0])
+
+    def run(tell: bool) -> float:
+        ctl = _ctl()
+        peak = 0.0
+        for k in range(300):
+            t = 0.01 * k
+            ctl.measure(TargetMeasurement(t, np.array([t, 0.0, 0.0])), t_now_s=t)  # 1 m/s east
+            _, rec = ctl.step(FollowerState(t, np.array([-1.0, 0.0, 1.0]), np.zeros(3), q0))
+            if tell:
+                ctl.applied(q0, 0.5, overridden=True)  # the supervisor's hold replaced it
+            peak = max(peak, float(np.linalg.norm(rec.a_d_hat)))
+        return peak
+
+    assert run(tell=False) > 10.0  # wound up to its bound
+    assert run(tell=True) < 0.1  # frozen: nothing integrated
+
+
+def test_that_supervisor_shaping_reaches_the_compensator_as_excess():
+    ctl = _ctl()
+    q0 = np.array([1.0, 0.0, 0.0, 0.0])
+    ctl.measure(TargetMeasurement(0.0, np.zeros(3)), t_now_s=0.0)
+    ctl.step(FollowerState(0.0, np.array([-1.0, 0.0, 1.0]), np.zeros(3), q0))
+    wanted = ctl._u_wanted.copy()
+    ctl.applied(q0, 0.5)  # level at hover thrust: the horizontal part was cut
+    assert np.allclose(ctl._excess_prev, np.array([0.0, 0.0, 9.81]) - wanted)
+
+
+def test_that_a_long_override_resets_the_compensator():
+    ctl = _ctl()
+    q0 = np.array([1.0, 0.0, 0.0, 0.0])
+    for k in range(100):  # learn something (a carrier running away at 1 m/s)
+        t = 0.01 * k
+        ctl.measure(TargetMeasurement(t, np.array([t, 0.0, 0.0])), t_now_s=t)
+        ctl.step(FollowerState(t, np.array([-1.0, 0.0, 1.0]), np.zeros(3), q0))
+    assert np.linalg.norm(ctl.compensator.estimate(np.zeros(3))) > 1.0
+    for k in range(100, 250):  # then a 1.5 s hold
+        t = 0.01 * k
+        ctl.step(FollowerState(t, np.array([-1.0, 0.0, 1.0]), np.zeros(3), q0))
+        ctl.applied(q0, 0.5, overridden=True)
+    assert np.linalg.norm(ctl.compensator.estimate(np.zeros(3))) == 0.0

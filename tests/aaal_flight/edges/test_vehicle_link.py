@@ -1,0 +1,70 @@
+"""The vehicle link against the stub PX4 vehicle, through the real MAVSDK binding over UDP."""
+
+import asyncio
+import threading
+
+import numpy as np
+import pytest
+
+from aaal_flight.edges.vehicle_link import VehicleLink, VehicleLinkConfig, VehicleLinkError
+from mocap.base.frames import quat_to_rotmat
+from sim_stub.mavlink_vehicle import free_udp_port, running_stub
+
+LEVEL = np.array([1.0, 0.0, 0.0, 0.0])
+
+
+async def _fly_to_offboard(link: VehicleLink) -> None:
+    await link.wait_healthy()
+    await link.configure_params(0.5)
+    await link.arm()
+    await link.takeoff(1.5)
+    await link.wait_until(lambda: link.telemetry.p_enu_m[2] > 1.3, 15, "take-off")
+    await link.start_offboard(lambda: (LEVEL, 0.5))
+
+
+async def test_that_offboard_attitude_flies_and_a_silent_loop_trips_px4s_failsafe():
+    async with running_stub(vehicles=1) as world:
+        stub = world.vehicles[0]
+        async with VehicleLink(VehicleLinkConfig(url=stub.mavsdk_url)) as link:
+            await _fly_to_offboard(link)
+            assert link.telemetry.flight_mode == "OFFBOARD"
+            # 0.2 rad roll to the left in FLU (about +x): the body y axis tilts up
+            roll = np.array([np.cos(0.1), np.sin(0.1), 0.0, 0.0])
+            for _ in range(80):
+                link.send_attitude(roll, 0.5)
+                await asyncio.sleep(0.01)
+            got = stub.recorder.attitude_targets[-1].fields["q_enu_flu_wxyz"]
+            assert np.allclose(got, roll, atol=1e-6)  # ENU/FLU → NED/FRD → back, exactly
+            assert np.isclose(quat_to_rotmat(link.telemetry.q_wxyz)[2, 1], np.sin(0.2),
+                              atol=0.03)  # and the vehicle followed it (telemetry, ENU)
+            # stop sending: no MAVSDK resender keeps it alive; COM_OF_LOSS_T = 0.5 s → land
+            await link.wait_until(lambda: link.telemetry.flight_mode == "LAND", 3.0,
+                                  "PX4's offboard-loss failsafe")
+
+
+async def test_that_the_watchdog_hold_works_from_another_thread():
+    async with running_stub(vehicles=1) as world:
+        async with VehicleLink(VehicleLinkConfig(url=world.vehicles[0].mavsdk_url)) as link:
+            await _fly_to_offboard(link)
+            th = threading.Thread(target=link.hold_nowait)  # as the loop watchdog does
+            th.start()
+            th.join()
+            await link.wait_until(lambda: link.telemetry.flight_mode == "HOLD", 3.0, "hold")
+
+
+async def test_that_an_unreachable_vehicle_is_a_clear_error():
+    port = free_udp_port()
+    link = VehicleLink(VehicleLinkConfig(url=f"udpin://127.0.0.1:{port}",
+                                         connect_timeout_s=0.5))
+    with pytest.raises(VehicleLinkError, match="no PX4 autopilot answered"):
+        await link.connect()
+
+
+async def test_that_a_hover_thrust_mismatch_is_refused_before_arming():
+    async with running_stub(vehicles=1) as world:
+        stub = world.vehicles[0]
+        async with VehicleLink(VehicleLinkConfig(url=stub.mavsdk_url)) as link:
+            await link.wait_healthy()
+            with pytest.raises(VehicleLinkError, match="MPC_THR_HOVER"):
+                await link.configure_params(0.75)
+            assert not stub.sim.armed

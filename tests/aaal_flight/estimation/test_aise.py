@@ -1,0 +1,109 @@
+"""AISE (eqs. 20, 22–27): harmonic acceleration estimate within its measured bounds, the input
+estimate of a constant jerk, no lag on a constant velocity, config checks.
+
+The bounds are the figures measured in docs/estimation.md (30 Hz, 5 mm, default config) with
+a margin; they are what AISE really achieves here, not what the thesis hoped for.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from aaal_flight.core.types import TargetMeasurement
+from aaal_flight.estimation.aise import AISE, AISEConfig
+from mocap.base.tomlconf import ConfigError, build
+from tests.aaal_flight.estimation.harmonic import harmonic_figures
+
+
+@pytest.mark.parametrize("omega, a_ratio, a_lag_s", [
+    # measured (3 seeds): ω=1: 0.99–1.00, 177–188 ms; ω=2: 1.016–1.024, 66–72 ms
+    (1.0, (0.90, 1.10), (0.120, 0.260)),
+    (2.0, (0.95, 1.10), (0.040, 0.110)),
+])
+def test_that_aise_acceleration_of_a_circle_has_the_documented_phase_and_amplitude(
+        omega, a_ratio, a_lag_s):
+    f = harmonic_figures(lambda: AISE(AISEConfig()), omega, duration_s=30, seed=11)
+    a, v = f["a"], f["v"]
+    assert a_ratio[0] < a.amplitude_ratio < a_ratio[1]
+    assert a_lag_s[0] < a.lag_s < a_lag_s[1]
+    # velocity: measured amplitude 1.02–1.04, lag ≤ 6 ms at these ω
+    assert 0.99 < v.amplitude_ratio < 1.07
+    assert abs(v.lag_s) < 0.015
+
+
+def _constant_jerk_run(cfg: AISEConfig, jerk: float = 0.6):
+    est = AISE(cfg)
+    rng = np.random.default_rng(3)
+    d_hat, a_err = [], []
+    for k in range(300):
+        t = k / 30
+        est.update(TargetMeasurement(t_meas_s=t, p_enu_m=np.array([jerk * t**3 / 6, 0, 0])
+                                     + rng.normal(0.0, 0.005, 3)))
+        if t > 5.0:
+            d_hat.append(est.jerk_estimate_m_s3[0])
+            a_err.append(est.estimate(t).a_enu_m_s2[0] - jerk * t)
+    return np.array(d_hat), np.array(a_err)
+
+
+def test_that_the_input_estimate_finds_a_constant_jerk():
+    # a light input weight: measured mean d̂ = 0.48 m/s³ for a true 0.6, a error −0.07 m/s²
+    d_hat, a_err = _constant_jerk_run(AISEConfig(r_d=1.0))
+    assert 0.3 < d_hat.mean() < 0.9
+    assert abs(a_err.mean()) < 0.15
+    # the default weight (1e4, what keeps the camera landing sane) shrinks d̂ towards 0
+    # (measured 0.21) but the state still carries the acceleration (error −0.11 m/s²)
+    d_def, a_def = _constant_jerk_run(AISEConfig())
+    assert 0.1 < d_def.mean() < d_hat.mean()
+    assert abs(a_def.mean()) < 0.15
+    d_off, _ = _constant_jerk_run(AISEConfig(input_estimation=False))
+    assert np.all(d_off == 0.0)
+
+
+def test_that_aise_tracks_a_constant_velocity_without_lag_or_acceleration():
+    est = AISE(AISEConfig())
+    rng = np.random.default_rng(8)
+    v = np.array([0.8, -0.5, 0.1])
+    ep, ev, ea = [], [], []
+    for k in range(900):
+        t = k / 30
+        est.update(TargetMeasurement(t_meas_s=t, p_enu_m=v * t + rng.normal(0.0, 0.005, 3)))
+        if t > 5.0:
+            e = est.estimate(t)
+            ep.append(e.p_enu_m - v * t)
+            ev.append(e.v_enu_m_s - v)
+            ea.append(e.a_enu_m_s2)
+    assert np.all(np.abs(np.mean(ep, axis=0)) < 1.0e-3)
+    assert np.all(np.abs(np.mean(ev, axis=0)) < 0.01)
+    # The RCIE input estimate makes a noisy acceleration (σ ≈ 0.5 m/s² here, 0.07 without
+    # it) but an unbiased one; the mean of 750 correlated samples stays well inside 0.15.
+    assert np.all(np.abs(np.mean(ea, axis=0)) < 0.15)
+
+
+def test_that_accel_feedforward_is_a_config_switch():
+    assert AISEConfig().accel_feedforward is True
+    assert build(AISEConfig, {"accel_feedforward": False}).accel_feedforward is False
+
+
+@pytest.mark.parametrize("table, key", [
+    ({"forgetting": 1.5}, "forgetting"),
+    ({"n_e": 2.5}, "n_e"),
+    ({"input_estimation": "yes"}, "input_estimation"),
+    ({"lambda": 0.99}, "lambda"),
+])
+def test_that_bad_aise_config_names_the_key(table, key):
+    with pytest.raises(ConfigError) as exc:
+        build(AISEConfig, table, source="est.toml")
+    assert key in str(exc.value) and "est.toml" in str(exc.value)
+
+
+@pytest.mark.parametrize("n", [1, 3, 5])
+def test_that_the_small_spd_solver_matches_numpy(n):
+    from aaal_flight.estimation.aise import _solve
+
+    rng = np.random.default_rng(n)
+    a = rng.normal(size=(n, n))
+    m = a @ a.T + n * np.eye(n)
+    g = rng.normal(size=n)
+    np.testing.assert_allclose(_solve(m.tolist(), g.tolist()), np.linalg.solve(m, g),
+                               rtol=1e-10, atol=1e-12)

@@ -1,0 +1,74 @@
+"""Constant-velocity KF (eqs. 21–22): no steady-state lag, variable dt, config checks."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from aaal_flight.core.types import TargetMeasurement
+from aaal_flight.estimation.kf import KalmanFilter, KFConfig
+from mocap.base.tomlconf import ConfigError, build
+from tests.aaal_flight.estimation.harmonic import harmonic_figures
+
+V = np.array([0.8, -0.5, 0.1])
+P0 = np.array([1.0, 2.0, 0.5])
+NOISE = 0.005
+
+
+def _run_constant_velocity(times: np.ndarray, seed: int):
+    rng = np.random.default_rng(seed)
+    kf = KalmanFilter(KFConfig(meas_noise_m=NOISE))
+    ep, ev = [], []
+    for t in times:
+        kf.update(TargetMeasurement(t_meas_s=float(t), p_enu_m=P0 + V * t
+                                    + rng.normal(0.0, NOISE, 3)))
+        if t > 3.0:
+            e = kf.estimate(float(t))
+            ep.append(e.p_enu_m - (P0 + V * t))
+            ev.append(e.v_enu_m_s - V)
+    return kf, np.array(ep), np.array(ev)
+
+
+def _assert_no_lag(ep: np.ndarray, ev: np.ndarray) -> None:
+    # A lag τ would show as a mean position error −V τ: 1 mm ↔ τ ≈ 1 ms at 0.8 m/s.
+    assert np.all(np.abs(ep.mean(axis=0)) < 1.0e-3)
+    assert np.all(np.abs(ev.mean(axis=0)) < 0.01)
+    # Errors at the noise level: the filter smooths the 5 mm noise, not worse.
+    assert np.sqrt(np.mean(ep**2)) < NOISE
+    assert np.sqrt(np.mean(ev**2)) < 0.25
+
+
+def test_that_a_constant_velocity_target_is_tracked_without_steady_state_lag():
+    _, ep, ev = _run_constant_velocity(np.arange(0, 30, 1 / 30), seed=1)
+    _assert_no_lag(ep, ev)
+
+
+def test_that_variable_dt_is_handled_from_the_measurement_times():
+    rng = np.random.default_rng(7)
+    times = np.cumsum(rng.uniform(0.005, 0.08, 800))  # 12–200 Hz, irregular
+    kf, ep, ev = _run_constant_velocity(times, seed=2)
+    _assert_no_lag(ep, ev)
+    # Prediction to a later time uses the velocity.
+    t_last = float(times[-1])
+    e = kf.estimate(t_last + 0.2)  # the target moves 19 cm meanwhile
+    np.testing.assert_allclose(e.p_enu_m, P0 + V * (t_last + 0.2), atol=0.06)
+
+
+def test_that_the_kf_velocity_lag_on_a_circle_is_small_and_documented():
+    # docs/estimation.md: ≈ 18 ms at 30 Hz, 5 mm, q = 5, the same at every ω (the CV model
+    # lags the velocity by a constant time); amplitude within 1 %.
+    for omega in (1.0, 2.0):
+        f = harmonic_figures(lambda: KalmanFilter(KFConfig()), omega, duration_s=30)
+        assert 0.99 < f["v"].amplitude_ratio < 1.02
+        assert 0.010 < f["v"].lag_s < 0.030
+
+
+@pytest.mark.parametrize("table, key", [
+    ({"meas_noise_m": -1.0}, "meas_noise_m"),
+    ({"accel_noise_psd_m2_s3": "big"}, "accel_noise_psd_m2_s3"),
+    ({"acel_noise": 1.0}, "acel_noise"),
+])
+def test_that_bad_kf_config_names_the_key(table, key):
+    with pytest.raises(ConfigError) as exc:
+        build(KFConfig, table, source="est.toml")
+    assert key in str(exc.value) and "est.toml" in str(exc.value)

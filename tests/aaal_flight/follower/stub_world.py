@@ -1,0 +1,36 @@
+"""An in-process stub world (follower + carrier standing on the floor) with its true poses on
+Zenoh, and a flight config pointing at it: for app tests that read the stub's state."""
+
+import contextlib
+import socket
+
+from aaal_flight.follower.config import load_flight_config
+from mocap.streams.zenoh_io import loopback_config, open_session
+from sim_stub.mavlink_vehicle import running_stub
+from sim_stub.world_streams import PoseStreamConfig, ZenohStreams
+
+
+def _free_tcp() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@contextlib.asynccontextmanager
+async def in_process_world(*overrides: str):
+    """Yields ``(FlightConfig, follower stub vehicle)``; ``overrides`` go to the config."""
+    zport = _free_tcp()
+    async with running_stub(vehicles=2) as world:
+        session = open_session(loopback_config(listen_port=zport))
+        world.streams = ZenohStreams(session, ["follower", "carrier", "pad"],
+                                     PoseStreamConfig(rate_hz=120.0))
+        try:
+            follower = world.vehicle("follower")
+            cfg = load_flight_config("configs/dry_run.toml", [
+                f"vehicle.url={follower.mavsdk_url}",
+                f'mocap.zenoh.connect=["tcp/127.0.0.1:{zport}"]',
+                "vehicle.takeoff_altitude_m=1.2", *overrides])
+            yield cfg, follower
+        finally:
+            world.streams.close()
+            session.close()

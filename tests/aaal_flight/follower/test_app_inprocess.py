@@ -1,0 +1,27 @@
+"""The flight app against an in-process stub world (its recorder readable): a landing on the
+carrier standing on the floor, with the follower's mocap pose forwarded to PX4 as ODOMETRY."""
+
+import numpy as np
+import pytest
+
+from aaal_flight.follower.app import FlightApp
+from tests.aaal_flight.follower.stub_world import in_process_world
+
+
+@pytest.mark.slow
+async def test_that_the_app_lands_and_forwards_external_vision_to_px4(tmp_path):
+    async with in_process_world("external_vision.enabled=true") as (cfg, follower):
+        app = FlightApp(cfg, log_dir=tmp_path)
+        result = await app.run()
+    assert result.landed, result.reason
+    assert not follower.sim.crashed
+    # on the carrier's pad (the carrier stands on the floor 1.5 m east of the follower)
+    assert np.hypot(*(follower.sim.state.p_enu_m[:2] - np.array([1.5, 0.0]))) < 0.15
+    odo = [r for r in follower.recorder.vision if r.kind == "ODOMETRY"]
+    assert len(odo) > 20
+    t = np.array([r.t_mono_s for r in odo])
+    rate = (len(t) - 1) / (t[-1] - t[0])
+    # the forwarder's absolute 40 Hz schedule never bursts above it; the floor is a sanity
+    # check only (a loaded shared machine is slower: rates are measured in bench/, not here)
+    assert 10.0 <= rate <= 42.0
+    assert app.external_vision.counters.errors == 0

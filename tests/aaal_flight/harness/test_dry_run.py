@@ -1,0 +1,51 @@
+"""The dry run end to end: stub world process, carrier flown through MAVLink, the app over
+MAVSDK + Zenoh. One landing per pose source (the issue's CI minimum)."""
+
+import json
+import subprocess
+import sys
+
+import pytest
+
+from aaal_flight.harness.dry_run import DryRunOptions, dry_run
+from aaal_flight.log.writer import read_events, read_ticks
+
+
+@pytest.mark.slow
+async def test_that_a_mocap_dry_run_lands_on_the_circling_carrier(tmp_path):
+    res = await dry_run(DryRunOptions(source="mocap", compensator="shc", omega_rad_s=0.6,
+                                      log_dir=str(tmp_path)))
+    f = res.flight
+    assert f.landed, f.reason
+    assert f.touchdown_error_m <= 0.15 and abs(f.touchdown_vz_m_s) <= 1.0
+    assert res.carrier["outcome"] == "landed"
+    # the stub world's own verdict (its final stats on SIGINT): no crash, follower disarmed
+    follower = next(v for v in res.stub["vehicles"] if v["name"] == "follower")
+    assert not follower["crashed"] and not follower["armed"]
+    ticks = read_ticks(f.log_dir)
+    assert ticks["q"][-1] == 2 and len(ticks["t_s"]) == f.ticks
+    kinds = [e["kind"] for e in read_events(f.log_dir)]
+    assert "landed" in kinds and kinds[-1] == "summary"
+    # the carrier really was moving when the follower landed on it
+    speed = (ticks["v_t_x"][-1] ** 2 + ticks["v_t_y"][-1] ** 2) ** 0.5
+    assert speed > 0.4
+
+
+@pytest.mark.slow
+def test_that_a_camera_dry_run_lands_through_the_cli_and_prints_json(tmp_path):
+    out = subprocess.run(
+        [sys.executable, "-m", "aaal_flight", "dry-run", "--source", "camera", "--estimator",
+         "kf", "--omega-rad-s", "0.5", "--log-dir", str(tmp_path), "--json"],
+        capture_output=True, text=True, timeout=240)
+    # the summary (stdout) says why a flight did not land; the progress (stderr) says when
+    assert out.returncode == 0, f"{out.stdout[-3000:]}\n{out.stderr[-2000:]}"
+    d = json.loads(out.stdout.strip().splitlines()[-1])
+    for key in ("landed", "landing_time_s", "touchdown_error_m", "touchdown_vz_m_s",
+                "max_tilt_deg", "reason"):
+        assert key in d
+    assert d["landed"] and d["touchdown_error_m"] <= 0.15
+    # detections are placed with the attitude interpolated at their capture time, not held
+    # from before it (held, the carrier-velocity estimate swung by up to 2 m/s: flight-app.md)
+    c = d["source_counters"]
+    assert c["frames_detected"] > 50 and c["frames_state_held"] < 0.1 * c["frames_detected"]
+    assert (tmp_path / d["log_dir"].split("/")[-1] / "report" / "top_view.png").exists()

@@ -1,0 +1,21 @@
+"""The CI subset of the fault matrix: real stub process, real MAVLink relay, real MAVSDK,
+real Zenoh, the app in its own process (one row per injection mechanism, ~25 s each)."""
+
+from __future__ import annotations
+
+import pytest
+
+from aaal_flight.harness.faults import CI_ROWS, FAULTS_BY_NAME, MatrixOptions, run_row
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize(("fault", "q"), CI_ROWS, ids=[f"{f}-q{q}" for f, q in CI_ROWS])
+async def test_that_the_fault_leads_to_its_action_in_time(fault, q, tmp_path):
+    spec = FAULTS_BY_NAME[fault]
+    row = await run_row(spec, q, MatrixOptions(log_dir=str(tmp_path)))
+    assert row.reaction_time_s is not None, row.problems
+    assert row.observed_action in spec.accept, row.observations
+    assert row.reaction_time_s <= spec.bound_s, row.observations
+    assert row.end_state in spec.end_states, row.problems
+    assert row.log_complete, row.problems
+    assert row.passed, row.problems

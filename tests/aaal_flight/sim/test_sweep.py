@@ -1,0 +1,95 @@
+"""The sweep's search: bisection to the tolerance, a lucky single success does not count; and
+the sim/sweep/table commands end to end on short scenarios."""
+
+import json
+from pathlib import Path
+
+import pytest
+
+from aaal_flight.cli import main
+from aaal_flight.sim.sweep import Evaluator, Trial, sweep
+from aaal_flight.sim.tables import TABLES, omega_phys_rad_s
+
+QUICK = str(Path(__file__).resolve().parents[3] / "scenarios" / "quick.toml")
+
+
+class ThresholdEvaluator(Evaluator):
+    """Stands in for the simulator: lands below ``limit`` and at the ``lucky`` values."""
+
+    def __init__(self, limit, lucky=()):
+        super().__init__({}, "carrier.omega_rad_s", "<test>", None)
+        self.limit, self.lucky, self.calls = limit, set(lucky), []
+
+    def run(self, values):
+        out = []
+        for v in values:
+            self.calls.append(v)
+            ok = v <= self.limit or round(v, 9) in self.lucky
+            out.append(Trial(v, ok, "landed" if ok else "timeout", 5.0 if ok else None))
+            self.cache[round(v, 9)] = out[-1]
+        return out
+
+
+@pytest.mark.parametrize("limit", [0.37, 1.234, 2.9, 3.3])
+def test_that_the_sweep_finds_the_limit_within_the_tolerance(limit):
+    ev = ThresholdEvaluator(limit)
+    res = sweep({}, "carrier.omega_rad_s", 0.2, 3.6, 0.05, evaluator=ev)
+    assert limit - 0.05 <= res.best_value <= limit
+    assert res.landing_time_s == 5.0
+
+
+def test_that_a_lucky_success_without_its_neighbour_does_not_count():
+    # 1.9 (the first midpoint) lands by luck, but 1.85 does not: the limit stays at 1.0
+    ev = ThresholdEvaluator(1.0, lucky=[1.9])
+    res = sweep({}, "carrier.omega_rad_s", 0.2, 3.6, 0.05, evaluator=ev)
+    assert 0.95 <= res.best_value <= 1.0
+
+
+def test_that_nothing_landing_and_everything_landing_are_reported():
+    assert sweep({}, "x", 0.2, 3.6, 0.05, evaluator=ThresholdEvaluator(0.1)).best_value is None
+    assert sweep({}, "x", 0.2, 3.6, 0.05, evaluator=ThresholdEvaluator(9.0)).best_value == 3.6
+
+
+def test_that_omega_phys_is_the_tilt_limit_on_the_circle():
+    assert omega_phys_rad_s(9.81, 50.0, 1.0) == pytest.approx(3.42, abs=0.005)
+    assert [r.compensator for r in TABLES[1].rows] == ["po", "shc", "ahc"]
+    thesis_rows = [r for r in TABLES[2].rows if r.thesis_max_omega_rad_s is not None]
+    assert [(r.estimator, r.compensator) for r in thesis_rows] == [
+        ("aise", "po"), ("kf", "po"), ("kf", "shc"), ("kf", "ahc")]
+    assert TABLES[2].rows[:4] == tuple(thesis_rows)  # the thesis' rows first, in its order
+
+
+def test_that_aaal_sim_prints_one_json_result(capsys):
+    rc = main(["sim", QUICK, "--json"])
+    out = json.loads(capsys.readouterr().out)
+    assert rc == 0 and out["landed"] is True
+    for key in ("landing_time_s", "touchdown_error_m", "touchdown_vz_m_s", "max_tilt_deg",
+                "reason"):
+        assert key in out
+
+
+def test_that_aaal_sim_writes_the_plots(tmp_path, capsys):
+    assert main(["sim", QUICK, "--plot", str(tmp_path)]) == 0
+    for name in ("logic_state.png", "top_view.png", "tracking_error.png"):
+        assert (tmp_path / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_that_a_bad_override_exits_with_a_configuration_error(capsys):
+    assert main(["sim", QUICK, "--set", "carrier.omega=1.0"]) == 2
+    assert "carrier.omega" in capsys.readouterr().err
+
+
+def test_that_aaal_sweep_runs_a_coarse_real_sweep(capsys):
+    # ideal sensing, SHC: lands at 0.5 and at 1.5 rad/s (resolution 1.0: two rounds)
+    rc = main(["sweep", QUICK, "--param", "carrier.omega_rad_s", "--lo", "0.5", "--hi", "1.5",
+               "--tol", "0.5", "--json", "--jobs", "1"])
+    out = json.loads(capsys.readouterr().out)
+    assert rc == 0 and out["max_value"] == 1.5
+    assert all(t["landed"] for t in out["trials"])
+
+
+@pytest.mark.parametrize("cmd", ["sim", "sweep", "table"])
+def test_that_every_command_has_help(cmd, capsys):
+    with pytest.raises(SystemExit) as exc:
+        main([cmd, "--help"])
+    assert exc.value.code == 0 and "usage" in capsys.readouterr().out
