@@ -71,8 +71,8 @@ def build_parser() -> argparse.ArgumentParser:
 
 def _stub_config(args):
     """The world's configuration: the TOML file (with --set), or the flags."""
-    from sim_stub.mavlink_vehicle import default_configs
     from sim_stub.stub_config import StubConfig, load_stub_config
+    from sim_stub.vehicle_config import default_configs
     from sim_stub.world_streams import CameraStreamConfig, PoseStreamConfig
 
     if args.config is not None:
@@ -91,7 +91,7 @@ def _stub_config(args):
 
 
 async def _run(args, cfg) -> dict:
-    from sim_stub.mavlink_vehicle import StubWorld
+    from sim_stub.world import StubWorld
     from sim_stub.world_streams import ZenohStreams
 
     world = StubWorld(list(cfg.vehicles), physics_hz=cfg.physics_hz)

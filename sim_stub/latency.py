@@ -31,7 +31,7 @@ async def measure_set_attitude_latency(count: int = 500, rate_hz: float = 100.0
     from mavsdk.asyncio import ComponentType, Configuration, Mavsdk
     from mavsdk.asyncio.plugins.offboard import Attitude, OffboardAsync
 
-    from sim_stub.mavlink_vehicle import running_stub
+    from sim_stub.world import running_stub
 
     async with running_stub(vehicles=1) as world:
         v = world.vehicles[0]

@@ -30,7 +30,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from mocap.base.tomlconf import bounds, load
-from sim_stub.mavlink_vehicle import StubVehicleConfig, default_configs
+from sim_stub.vehicle_config import StubVehicleConfig, default_configs
 from sim_stub.world_streams import CameraStreamConfig, PoseStreamConfig
 
 

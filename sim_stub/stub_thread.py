@@ -18,7 +18,7 @@ class StubThread:
         self._thread = threading.Thread(target=lambda: asyncio.run(self._main()), daemon=True)
 
     async def _main(self) -> None:
-        from sim_stub.mavlink_vehicle import running_stub
+        from sim_stub.world import running_stub
         self._loop = asyncio.get_running_loop()
         self._stop = asyncio.Event()
         async with running_stub(vehicles=1) as world:

@@ -38,6 +38,7 @@ import numpy as np
 
 from aaal_flight.follower.app import FlightApp, FlightResult
 from aaal_flight.follower.config import FlightConfig, load_flight_config
+from mocap.base.ports import free_tcp_port, free_udp_port
 from mocap.scene.trajectory import Carrier, CarrierConfig
 
 DEFAULT_CONFIG = Path(__file__).resolve().parents[2] / "configs" / "dry_run.toml"
@@ -80,18 +81,6 @@ class DryRunResult:
         d["carrier"] = self.carrier
         d["stub"] = self.stub
         return d
-
-
-def _free_port() -> int:
-    from sim_stub.mavlink_vehicle import free_udp_port
-    return free_udp_port()
-
-
-def _free_tcp_port() -> int:
-    import socket
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def _die_with_parent() -> None:
@@ -186,7 +175,7 @@ async def dry_run(opts: DryRunOptions, progress: Callable[[str], None] = lambda 
     from aaal_flight.carrier.flight import CarrierFlightConfig, FlightSignals, fly_carrier
     from aaal_flight.edges.vehicle_link import VehicleLinkConfig
 
-    base_port, zenoh_port = _free_port(), _free_tcp_port()
+    base_port, zenoh_port = free_udp_port(), free_tcp_port()
     traj = carrier_config(opts)
     cfg = flight_config(opts, base_port, zenoh_port)  # config errors before anything starts
     stub = StubProcess(base_port, zenoh_port, opts.mocap_rate_hz,

@@ -3,7 +3,7 @@
 Reusable from other test packages::
 
     from tests.sim_stub.conftest import mavsdk_system, wait_for
-    from sim_stub.mavlink_vehicle import running_stub
+    from sim_stub.world import running_stub
 
     async with running_stub(vehicles=2) as world:           # free ports, stopped on exit
         async with mavsdk_system(world.vehicles[0].mavsdk_url) as system:
@@ -20,7 +20,7 @@ from collections.abc import AsyncIterator, Callable
 import pytest
 from mavsdk.asyncio import ComponentType, Configuration, Mavsdk
 
-from sim_stub.mavlink_vehicle import StubWorld, running_stub
+from sim_stub.world import StubWorld, running_stub
 
 
 @contextlib.asynccontextmanager

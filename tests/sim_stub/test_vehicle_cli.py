@@ -8,9 +8,9 @@ import sys
 
 import pytest
 
+from mocap.base.ports import free_udp_port
 from sim_stub.__main__ import main
 from sim_stub.latency import measure_set_attitude_latency
-from sim_stub.mavlink_vehicle import free_udp_port
 
 
 @pytest.mark.parametrize("argv", [["--help"], ["run", "--help"], ["latency", "--help"]])

@@ -8,11 +8,12 @@ import numpy as np
 import pytest
 
 from mocap.base.frames import quat_from_yaw, tilt_rad
-from sim_stub.mavlink_vehicle import StubVehicleConfig, StubWorld
 from sim_stub.params import MAV_PARAM_TYPE_INT32, ParamStore, decode_value, encode_value
 from sim_stub.px4_modes import FlightMode, decode_custom_mode, encode_custom_mode
 from sim_stub.px4_vehicle import AttitudeTarget, CmdResult, Px4Vehicle
 from sim_stub.quadrotor import Ground
+from sim_stub.vehicle_config import StubVehicleConfig
+from sim_stub.world import StubWorld
 
 DT = 0.005
 

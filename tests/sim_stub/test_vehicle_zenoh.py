@@ -12,7 +12,7 @@ import pytest
 from mocap.streams.image import decode_image, image_key
 from mocap.streams.schema import decode
 from mocap.streams.zenoh_io import loopback_config, open_session
-from sim_stub.mavlink_vehicle import running_stub
+from sim_stub.world import running_stub
 from sim_stub.world_streams import (
     CameraStreamConfig,
     PoseSampler,

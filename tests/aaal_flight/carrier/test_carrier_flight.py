@@ -18,9 +18,11 @@ import pytest
 from aaal_flight.carrier.flight import CarrierFlightConfig, FlightSignals, fly_carrier
 from aaal_flight.carrier.trajectory import circle_errors
 from aaal_flight.edges.vehicle_link import VehicleLinkConfig
+from mocap.base.ports import free_udp_port
 from mocap.scene.trajectory import CarrierConfig
-from sim_stub.mavlink_vehicle import StubVehicleConfig, default_configs, free_udp_port, running_stub
 from sim_stub.px4_modes import FlightMode
+from sim_stub.vehicle_config import StubVehicleConfig, default_configs
+from sim_stub.world import running_stub
 
 MAV_CMD_COMPONENT_ARM_DISARM = 400
 RAMP_S = 2.0

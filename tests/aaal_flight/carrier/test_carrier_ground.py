@@ -15,8 +15,8 @@ from aaal_flight.commands.carrier import _fly
 from aaal_flight.ground.link import GroundLink
 from aaal_flight.ground.schema import command_payload
 from mocap.scene.trajectory import CarrierConfig
-from sim_stub.mavlink_vehicle import running_stub
 from sim_stub.px4_modes import FlightMode
+from sim_stub.world import running_stub
 from tests.aaal_flight.ground.conftest import Broker, broker  # noqa: F401 - the fixture
 from tests.aaal_flight.ground.test_link_broker import operator
 

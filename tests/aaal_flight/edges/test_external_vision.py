@@ -19,7 +19,7 @@ from mocap.base.frames import quat_from_yaw, quat_to_rotmat
 from mocap.streams.schema import PoseMessage
 from mocap.streams.tracker import PoseTracker
 from mocap.streams.zenoh_io import PosePublisher, PoseSubscriber, loopback_config, open_session
-from sim_stub.mavlink_vehicle import running_stub
+from sim_stub.world import running_stub
 from tests.mocap.conftest import free_port
 from tests.sim_stub.conftest import mavsdk_system, wait_for
 

@@ -8,7 +8,8 @@ import pytest
 
 from aaal_flight.edges.vehicle_link import VehicleLink, VehicleLinkConfig, VehicleLinkError
 from mocap.base.frames import quat_to_rotmat
-from sim_stub.mavlink_vehicle import free_udp_port, running_stub
+from mocap.base.ports import free_udp_port
+from sim_stub.world import running_stub
 
 LEVEL = np.array([1.0, 0.0, 0.0, 0.0])
 

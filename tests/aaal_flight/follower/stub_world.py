@@ -6,7 +6,7 @@ import socket
 
 from aaal_flight.follower.config import load_flight_config
 from mocap.streams.zenoh_io import loopback_config, open_session
-from sim_stub.mavlink_vehicle import running_stub
+from sim_stub.world import running_stub
 from sim_stub.world_streams import PoseStreamConfig, ZenohStreams
 
 

@@ -7,8 +7,9 @@ import pytest
 
 from aaal_flight.follower.app import FlightApp
 from aaal_flight.follower.config import load_flight_config
+from mocap.base.ports import free_udp_port
 from mocap.base.tomlconf import ConfigError
-from sim_stub.mavlink_vehicle import free_udp_port, running_stub
+from sim_stub.world import running_stub
 
 DRY = "configs/dry_run.toml"
 
