@@ -13,6 +13,7 @@ import importlib
 import logging
 import sys
 
+from aaal_flight.resources import MissingExtra
 from mocap.base.tomlconf import ConfigError
 
 # name → module; keep sorted by name.
@@ -32,11 +33,22 @@ COMMANDS: dict[str, str] = {
 }
 
 
+def version() -> str:
+    """The installed distribution's version (the checkout's, in an editable install)."""
+    from importlib.metadata import PackageNotFoundError
+    from importlib.metadata import version as dist_version
+    try:
+        return dist_version("aaal")
+    except PackageNotFoundError:  # run from a bare source tree (PYTHONPATH)
+        return "unknown (not installed)"
+
+
 def build_parser(only: str | None = None) -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="aaal",
         description="Autonomous air-to-air landing on a moving carrier (PX4, MAVSDK).",
     )
+    parser.add_argument("--version", action="version", version=f"aaal {version()}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     for name, module in COMMANDS.items():
         if only is not None and name != only:
@@ -61,6 +73,9 @@ def main(argv: list[str] | None = None) -> int:
         return int(args.func(args) or 0)
     except ConfigError as exc:
         print(f"aaal {args.command}: configuration error: {exc}", file=sys.stderr)
+        return 2
+    except MissingExtra as exc:
+        print(f"aaal {args.command}: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print(f"aaal {args.command}: interrupted", file=sys.stderr)

@@ -8,6 +8,7 @@ import sys
 
 import numpy as np
 
+from aaal_flight.resources import MissingExtra
 from aaal_flight.vision.calibration import BoardConfig
 
 _MM_PER_INCH = 25.4
@@ -15,7 +16,10 @@ _MM_PER_INCH = 25.4
 
 def save_png(path: str, img: np.ndarray, dpi: int) -> None:
     """Grey PNG with its print resolution recorded, so printing at 100 % gives true size."""
-    from PIL import Image  # matplotlib's own dependency; only needed here
+    try:
+        from PIL import Image  # matplotlib's own dependency: the plots extra
+    except ImportError:
+        raise MissingExtra("plots", "Pillow") from None
 
     Image.fromarray(img).save(path, format="PNG", dpi=(dpi, dpi))
 

@@ -7,6 +7,8 @@ import asyncio
 import json
 import sys
 
+from aaal_flight.resources import arg_type
+
 STUB_DROPPED_WARN_S = 0.1  # simulated time the stub may skip before a run is flagged
 
 
@@ -30,8 +32,9 @@ def register(subparsers) -> None:
     p.add_argument("--camera-latency-ms", type=float, default=50.0,
                    help="camera source: each frame reaches the app this long after its "
                         "capture (default 50, like a real camera and driver)")
-    p.add_argument("--config", default=None, help="flight config TOML (default configs/"
-                   "dry_run.toml)")
+    p.add_argument("--config", default=None, type=arg_type("config"),
+                   help="flight config TOML or shipped name (default: dry_run, configs/"
+                        "dry_run.toml)")
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
                    help="override a flight-config key (repeatable)")
     p.add_argument("--log-dir", default="logs", help="where the flight log goes (default logs)")
@@ -68,8 +71,12 @@ def run(args: argparse.Namespace) -> int:
                  "vehicles fell behind the app's clock, so this run says little about the app")
     if not args.no_report and flight.ticks > 0:
         from aaal_flight.log.report import write_report
-        paths = write_report(flight.log_dir)
-        progress(f"report: {paths[0].parent}")
+        from aaal_flight.resources import MissingExtra
+        try:
+            paths = write_report(flight.log_dir)
+            progress(f"report: {paths[0].parent}")
+        except MissingExtra as exc:  # a flight computer without the plots extra
+            progress(f"report not written: {exc}")
     if args.json:
         print(json.dumps(res.as_dict()))
     else:

@@ -7,12 +7,16 @@ import asyncio
 import json
 import sys
 
+from aaal_flight.resources import arg_type
+
 
 def register(subparsers) -> None:
     p = subparsers.add_parser("fly", help="fly a landing on a real (or simulated) PX4",
                               description="Connect to PX4, check, take off, land on the "
                               "carrier; exit 0 when landed. Ctrl-C lands.")
-    p.add_argument("config", help="flight configuration TOML (see configs/)")
+    p.add_argument("config", type=arg_type("config"),
+                   help="flight configuration: a TOML file or the name of a shipped one "
+                        "(arena_mocap, camera_only, dry_run: see configs/)")
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
                    help="override a config key, e.g. --set vehicle.url=serial:///dev/ttyACM0")
     p.add_argument("--json", action="store_true", help="print the result as one JSON object")

@@ -40,9 +40,8 @@ def load_layout(path: str | None) -> PadLayout:
 def write_pad(layout: PadLayout, out: str | Path, dpi: int) -> tuple[Path, Path, float, float]:
     """Write ``out``.png and ``out``.pdf; returns their paths and the size in mm."""
     # Imported here so 'aaal --help' does not pay for matplotlib.
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    from aaal_flight.log.figures import pyplot
+    plt = pyplot()
 
     base = Path(out)
     if base.suffix.lower() in (".png", ".pdf"):

@@ -5,9 +5,13 @@ from __future__ import annotations
 import argparse
 import json
 
+from aaal_flight.resources import arg_type
+
 
 def add_scenario_args(p: argparse.ArgumentParser) -> None:
-    p.add_argument("scenario", help="scenario TOML file (see scenarios/)")
+    p.add_argument("scenario", type=arg_type("scenario"),
+                   help="scenario: a TOML file, or the name of a shipped one (quick, "
+                        "table1_ideal, … : see scenarios/)")
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
                    help="override a scenario key, e.g. --set carrier.omega_rad_s=1.2 (repeatable)")
 

@@ -6,6 +6,8 @@ import argparse
 import json
 import sys
 
+from aaal_flight.resources import arg_type
+
 
 def register(subparsers) -> None:
     p = subparsers.add_parser(
@@ -13,7 +15,8 @@ def register(subparsers) -> None:
         description="For every row, sweep carrier.omega_rad_s for the largest ω that lands "
                     "(see aaal sweep) and print it beside the thesis value and ω_phys.")
     p.add_argument("number", type=int, choices=(1, 2), help="thesis table number")
-    p.add_argument("--scenario", default=None, help="scenario file (default: the table's)")
+    p.add_argument("--scenario", default=None, type=arg_type("scenario"),
+                   help="scenario file or shipped name (default: the table's)")
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
                    help="override a scenario key for every row (repeatable)")
     p.add_argument("--lo", type=float, default=0.2, help="lowest ω tried (default 0.2)")

@@ -31,17 +31,17 @@ import sys
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from pathlib import Path
 from typing import Literal
 
 import numpy as np
 
 from aaal_flight.follower.app import FlightApp, FlightResult
 from aaal_flight.follower.config import FlightConfig, load_flight_config
+from aaal_flight.resources import shipped
 from mocap.base.ports import free_tcp_port, free_udp_port
 from mocap.scene.trajectory import Carrier, CarrierConfig
 
-DEFAULT_CONFIG = Path(__file__).resolve().parents[2] / "configs" / "dry_run.toml"
+DEFAULT_CONFIG = shipped("config", "dry_run")
 
 
 class DryRunError(RuntimeError):

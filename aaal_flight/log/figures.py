@@ -14,10 +14,16 @@ from pathlib import Path
 
 import numpy as np
 
+from aaal_flight.resources import MissingExtra
+
 
 def pyplot():
     """matplotlib.pyplot on the Agg backend (no display needed)."""
-    import matplotlib
+    try:
+        import matplotlib
+    except ImportError:
+        # plotting is the optional extra aaal[plots]: a flight computer does not need it
+        raise MissingExtra("plots", "matplotlib") from None
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     return plt

@@ -13,7 +13,9 @@ import math
 from dataclasses import dataclass
 from pathlib import Path
 
-SCENARIO_DIR = Path(__file__).resolve().parents[2] / "scenarios"
+from aaal_flight.resources import shipped_dir
+
+SCENARIO_DIR = shipped_dir("scenario")
 
 
 @dataclass(frozen=True)
