@@ -13,7 +13,11 @@ one place ENU/FLU meets NED/FRD here, and goes through :mod:`mocap.base.frames`:
   (steady clock); MAVSDK shifts it onto the autopilot's clock.
 
 The forwarder sends only new, fresh, un-occluded samples: a stale pose must not reach EKF2 as
-if it were current (PX4 rejects by delay only up to ``EKF2_EV_DELAY``).
+if it were current (PX4 rejects by delay only up to ``EKF2_EV_DELAY``), nor one stamped after
+the local clock (a negative age would reach PX4 as a measurement from its future). Its samples
+come through the same ingest checks as the carrier's pose
+(:func:`mocap.streams.zenoh_io.checked_subscriber`): jumps, flips and far-future stamps never
+reach EKF2.
 """
 
 from __future__ import annotations
@@ -105,6 +109,7 @@ class ForwarderCounters:
     stale: int = 0       # latest sample older than max_age_s at a tick
     occluded: int = 0
     no_data: int = 0     # ticks with no sample yet, or none newer than the last sent
+    future: int = 0      # latest sample stamped after the local clock (negative age)
     errors: int = 0      # MAVSDK refused or failed to send
     last_error: str = ""
 
@@ -143,6 +148,9 @@ class ExternalVisionForwarder:
             return None
         if s.age_s > self.cfg.max_age_s:
             c.stale += 1
+            return None
+        if s.age_s < 0.0:
+            c.future += 1
             return None
         self._last_sent = key
         return odometry_from_pose(s.msg, self.cfg)

@@ -80,16 +80,14 @@ class MocapSource:
         self.t_pose_s: float | None = None
 
     async def start(self) -> None:
-        from mocap.streams.ingest import PlausibilityCheck
-        from mocap.streams.zenoh_io import PoseSubscriber, open_session
+        from mocap.streams.zenoh_io import checked_subscriber, open_session
         try:
             self._session = await asyncio.to_thread(open_session, self.cfg.zenoh)
         except Exception as exc:  # noqa: BLE001 - zenoh raises its own error types
             raise PoseSourceError(f"mocap: cannot open the Zenoh session: {exc}") from None
-        self._sub = PoseSubscriber(self._session, keys=self.cfg.zenoh.keys,
-                                   bodies=[self.cfg.carrier_body],
-                                   clock=self.clock,
-                                   ingest=PlausibilityCheck(self.cfg.plausibility))
+        self._sub = checked_subscriber(self._session, keys=self.cfg.zenoh.keys,
+                                       bodies=[self.cfg.carrier_body], clock=self.clock,
+                                       cfg=self.cfg.plausibility)
         self._queue = self._sub.queue(maxsize=256)
         t0 = self.clock()
         body = self.cfg.carrier_body
@@ -132,6 +130,9 @@ class MocapSource:
             "mocap_rejected": getattr(bc, "rejected", 0) if bc else 0,
             "mocap_multiple_publishers": bool(
                 self._sub and self._sub.multiple_publishers(self.cfg.carrier_body)),
+            # interference on the carrier's key (second publisher, a copied id, jumps)
+            "mocap_suspect": self._sub.suspect(self.cfg.carrier_body) if self._sub else None,
+            "mocap_future": getattr(bc, "future", 0) if bc else 0,
         }
 
 

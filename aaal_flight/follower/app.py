@@ -266,13 +266,15 @@ class FlightApp:
         from mavsdk.asyncio.plugins.mocap import MocapAsync
 
         from aaal_flight.edges.external_vision import ExternalVisionForwarder
-        from mocap.streams.zenoh_io import PoseSubscriber, open_session
+        from mocap.streams.zenoh_io import checked_subscriber, open_session
         z = self.cfg.mocap.zenoh
         try:
             session = await asyncio.to_thread(open_session, z)
         except Exception as exc:  # noqa: BLE001 - zenoh raises its own error types
             raise PoseSourceError(f"external vision: cannot open Zenoh: {exc}") from None
-        sub = PoseSubscriber(session, keys=z.keys, bodies=[ev.body], clock=self.clock)
+        # The same ingest checks as the carrier's pose: EKF2 must not fuse what the app refuses.
+        sub = checked_subscriber(session, keys=z.keys, bodies=[ev.body], clock=self.clock,
+                                 cfg=self.cfg.mocap.plausibility)
         self._closers.append(sub.close)
         self._closers.append(session.close)
         fwd = ExternalVisionForwarder(sub.latest, MocapAsync(self.link.system).set_odometry, ev,

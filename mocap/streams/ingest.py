@@ -8,8 +8,14 @@ by that rotation on both sides (world and body), giving body FLU → world ENU.
 
 Plausibility limits follow crazyswarm's ``dynamicsConfigurations`` in motion_capture_tracking
 (per-axis speed, angular rate, roll/pitch bound, tracking-quality threshold), plus a bound on
-the position step of one sample regardless of its time step, which catches a swapped marker
-set even at a long gap. Pure: both functions take the samples and return values.
+the position step of one sample, which catches a swapped marker set. The checks hold across
+gaps: past ``reset_after_s`` only the per-sample step bound is dropped (a body may really have
+moved far while occluded); the speed and angular-rate bounds still hold against the last accepted
+sample over the whole gap, so a stream that resumes somewhere impossible stays refused until the
+pose is re-acquired explicitly (:meth:`mocap.streams.tracker.PoseTracker.reacquire`).
+``max_future_s`` is the tracker's bound on capture times ahead of the receive clock (kept in this
+section so one TOML table holds every ingest limit). Pure: both functions take the samples and
+return values.
 """
 
 from __future__ import annotations
@@ -63,8 +69,12 @@ class PlausibilityConfig:
     max_step_m: float = field(default=0.5, metadata=positive())
     min_quality: float = field(default=0.0, metadata=bounds(0.0, 1.0))
     reject_occluded: bool = True
-    # Past this silence the next sample starts afresh (reacquisition after occlusion).
+    # Past this silence the per-sample step bound is not applied (the speed bounds still are).
     reset_after_s: float = field(default=0.5, metadata=positive())
+    # A capture time this far ahead of the receive clock is refused by the tracker: on one
+    # machine capture is never after receipt; a bridge on another computer re-bases its times
+    # to within a few ms.
+    max_future_s: float = field(default=0.05, metadata=bounds(0.0, 1.0))
 
 
 class PlausibilityCheck:
@@ -85,10 +95,10 @@ class PlausibilityCheck:
         if prev is None:
             return None
         dt = msg.t_capture_s - prev.t_capture_s
-        if dt <= 0 or dt > c.reset_after_s:
-            return None  # ordering is the tracker's job; a long gap restarts the checks
+        if dt <= 0:
+            return None  # ordering is the tracker's job
         d = np.subtract(msg.p_enu_m, prev.p_enu_m)
-        if float(np.linalg.norm(d)) > c.max_step_m:
+        if dt <= c.reset_after_s and float(np.linalg.norm(d)) > c.max_step_m:
             return "step"
         if float(np.hypot(d[0], d[1])) / dt > c.max_speed_xy_m_s:
             return "speed_xy"
@@ -99,3 +109,4 @@ class PlausibilityCheck:
         if 2.0 * math.acos(min(1.0, dot)) / dt > c.max_angular_rate_rad_s:
             return "angular_rate"
         return None
+

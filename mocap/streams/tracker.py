@@ -6,8 +6,12 @@ wraps one :class:`PoseTracker` behind a lock and feeds it from Zenoh's thread.
 
 Rules, per body:
 
+* A sample whose ``t_capture_s`` is more than ``max_future_s`` ahead of its receive time is
+  *future*: counted, not used. Without this bound one packet stamped far ahead would become the
+  latest and every real sample after it would be refused as out of order, for good.
 * A sample whose ``t_capture_s`` is not after the last accepted one of the same publisher is
-  *out of order*: counted, not used (a late packet must not move the pose back in time).
+  *out of order*: counted, not used (a late packet must not move the pose back in time). Only
+  accepted samples move the ordering mark, so no refused sample can lock the stream out.
 * A gap in a publisher's ``seq`` counts the missing samples as *dropped*.
 * Publishers are told apart by ``publisher_id``. The first one heard is the *primary*; samples
   of any other are counted as *foreign* and not used while the primary is alive (heard within
@@ -17,6 +21,13 @@ Rules, per body:
   new id).
 * An optional ingest check (:class:`mocap.streams.ingest.PlausibilityCheck`) may reject a sample; a
   rejection is counted by reason.
+* :meth:`PoseTracker.suspect` names what looks like interference on a body's key: a second
+  live publisher, or, within ``publisher_window_s``, at least ``suspect_min_events`` samples of
+  the primary id that were out of order, from the future, went back in ``seq``, or were refused
+  as a jump (step, speed, angular rate). A sender that copies the real publisher's id and stamps
+  ahead of it shows as the real samples falling out of order. The supervisor holds on it.
+* After a pose was lost, :meth:`PoseTracker.reacquire` forgets the last accepted sample so the
+  next one starts afresh: re-acquisition is an explicit act, never a side effect of a gap.
 """
 
 from __future__ import annotations
@@ -28,6 +39,8 @@ from mocap.streams.schema import PoseMessage
 
 # (previous accepted sample or None, candidate) -> None if accepted, else a short reason.
 IngestFn = Callable[[PoseMessage | None, PoseMessage], str | None]
+# Ingest reasons that mean the stream jumped (as opposed to a sample flagged bad by its source).
+_JUMPS = frozenset({"step", "speed_xy", "speed_z", "angular_rate"})
 
 
 @dataclass(frozen=True)
@@ -42,6 +55,9 @@ class BodyCounters:
     rejected: int = 0        # refused by the ingest check (all reasons)
     rejected_by_reason: tuple[tuple[str, int], ...] = ()
     publisher_conflicts: int = 0  # times a second live publisher appeared
+    future: int = 0          # capture time too far ahead of the receive time
+    seq_regressions: int = 0  # the primary's seq went back while its time went on
+    reacquired: int = 0      # explicit re-acquisitions
 
 
 @dataclass(frozen=True)
@@ -69,16 +85,27 @@ class _Body:
     foreign: int = 0
     rejected: dict[str, int] = field(default_factory=dict)
     publisher_conflicts: int = 0
+    future: int = 0
+    seq_regressions: int = 0
+    reacquired: int = 0
+    anomalies: list[tuple[float, str]] = field(default_factory=list)  # (t_receive_s, what)
 
 
 class PoseTracker:
     """Latest sample, counters and publisher set per body (pure; time is an argument)."""
 
-    def __init__(self, *, publisher_window_s: float = 1.0, ingest: IngestFn | None = None) -> None:
+    def __init__(self, *, publisher_window_s: float = 1.0, ingest: IngestFn | None = None,
+                 max_future_s: float = 0.05, suspect_min_events: int = 2) -> None:
         if publisher_window_s <= 0:
             raise ValueError(f"publisher_window_s {publisher_window_s!r} must be > 0")
+        if not max_future_s >= 0:
+            raise ValueError(f"max_future_s {max_future_s!r} must be >= 0")
+        if suspect_min_events < 1:
+            raise ValueError(f"suspect_min_events {suspect_min_events!r} must be >= 1")
         self._window_s = publisher_window_s
         self._ingest = ingest
+        self._max_future_s = max_future_s
+        self._suspect_min = suspect_min_events
         self._bodies: dict[str, _Body] = {}
         self.malformed = 0
 
@@ -104,24 +131,65 @@ class PoseTracker:
         if pid != b.primary:
             b.foreign += 1
             return False
-        if pid in b.last_seq:
-            gap = (msg.seq - b.last_seq[pid] - 1) % 2**32
-            # A huge "gap" is a reordered (older) packet, which the time check below catches.
-            if gap < 2**31:
-                b.dropped += gap
+        if not msg.t_capture_s - t_receive_s <= self._max_future_s:
+            b.future += 1
+            self._anomaly(b, t_receive_s, "future")
+            return False
         if pid in b.last_t_capture and msg.t_capture_s <= b.last_t_capture[pid]:
             b.out_of_order += 1
+            self._anomaly(b, t_receive_s, "out_of_order")
             return False
+        gap = 0
+        if pid in b.last_seq:
+            gap = (msg.seq - b.last_seq[pid] - 1) % 2**32
+            # A huge "gap" with the time going on is a seq going back: one publisher never does
+            # that, two senders with one id do.
+            if gap >= 2**31:
+                b.seq_regressions += 1
+                self._anomaly(b, t_receive_s, "seq_regression")
+                gap = 0
+        # Refused by the ingest check below is still received, not dropped: seq moves here.
+        b.dropped += gap
         b.last_seq[pid] = msg.seq
-        b.last_t_capture[pid] = msg.t_capture_s
         if self._ingest is not None:
             reason = self._ingest(b.latest, msg)
             if reason is not None:
                 b.rejected[reason] = b.rejected.get(reason, 0) + 1
+                if reason in _JUMPS:
+                    self._anomaly(b, t_receive_s, "jump")
                 return False
+        b.last_t_capture[pid] = msg.t_capture_s
         b.latest = msg if msg.t_receive_s is not None else msg.received(t_receive_s)
         b.accepted += 1
         return True
+
+    def _anomaly(self, b: _Body, t_s: float, what: str) -> None:
+        b.anomalies.append((t_s, what))
+        # Keep only the window (bounded memory whatever the sender does).
+        while b.anomalies and t_s - b.anomalies[0][0] > self._window_s:
+            b.anomalies.pop(0)
+        del b.anomalies[:-64]
+
+    def suspect(self, body: str, now_s: float) -> str | None:
+        """What makes ``body``'s stream look interfered with at ``now_s``, or None.
+
+        ``multiple_publishers``, or the most recent anomaly kind (``out_of_order``,
+        ``future``, ``seq_regression``, ``jump``) when at least ``suspect_min_events`` of them
+        fell within ``publisher_window_s``."""
+        b = self._bodies.get(body)
+        if b is None:
+            return None
+        if len(self._alive(b, now_s)) > 1:
+            return "multiple_publishers"
+        recent = [w for t, w in b.anomalies if now_s - t <= self._window_s]
+        return recent[-1] if len(recent) >= self._suspect_min else None
+
+    def reacquire(self, body: str) -> None:
+        """Forget ``body``'s last accepted sample: the next one is checked afresh (counted)."""
+        b = self._bodies.get(body)
+        if b is not None and b.latest is not None:
+            b.latest = None
+            b.reacquired += 1
 
     def _alive(self, b: _Body, now_s: float) -> set[int]:
         return {p for p, t in b.last_heard.items() if now_s - t <= self._window_s}
@@ -157,4 +225,5 @@ class PoseTracker:
             received=b.received, accepted=b.accepted, dropped=b.dropped,
             out_of_order=b.out_of_order, foreign=b.foreign, rejected=sum(b.rejected.values()),
             rejected_by_reason=tuple(sorted(b.rejected.items())),
-            publisher_conflicts=b.publisher_conflicts)
+            publisher_conflicts=b.publisher_conflicts, future=b.future,
+            seq_regressions=b.seq_regressions, reacquired=b.reacquired)

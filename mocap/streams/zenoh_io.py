@@ -28,6 +28,7 @@ from typing import Literal
 import zenoh
 
 from mocap.base.tomlconf import bounds
+from mocap.streams.ingest import PlausibilityCheck, PlausibilityConfig
 from mocap.streams.schema import KeyConfig, MocapDecodeError, PoseMessage, decode, encode
 from mocap.streams.tracker import BodyCounters, IngestFn, LatestSample, PoseTracker
 
@@ -214,12 +215,14 @@ class PoseSubscriber:
     def __init__(self, session: zenoh.Session, *, keys: KeyConfig | None = None,
                  bodies: Sequence[str] | None = None, clock: Clock = time.monotonic,
                  publisher_window_s: float = 1.0, ingest: IngestFn | None = None,
-                 on_accept: Callable[[PoseMessage], None] | None = None) -> None:
+                 on_accept: Callable[[PoseMessage], None] | None = None,
+                 max_future_s: float = 0.05) -> None:
         self.keys = keys or KeyConfig()
         self._on_accept = on_accept
         self._clock = clock
         self._lock = threading.Lock()
-        self._tracker = PoseTracker(publisher_window_s=publisher_window_s, ingest=ingest)
+        self._tracker = PoseTracker(publisher_window_s=publisher_window_s, ingest=ingest,
+                                    max_future_s=max_future_s)
         self._queues: list[tuple[asyncio.AbstractEventLoop, asyncio.Queue[PoseMessage]]] = []
         self._handover_dropped = 0
         self._subs = [session.declare_subscriber(self.keys.pose_key(b), self._on_sample)
@@ -278,6 +281,17 @@ class PoseSubscriber:
         with self._lock:
             return self._tracker.multiple_publishers(body, now)
 
+    def suspect(self, body: str, now_s: float | None = None) -> str | None:
+        """Why ``body``'s stream looks interfered with, or None (:meth:`PoseTracker.suspect`)."""
+        now = self._clock() if now_s is None else now_s
+        with self._lock:
+            return self._tracker.suspect(body, now)
+
+    def reacquire(self, body: str) -> None:
+        """Let the next sample of ``body`` start afresh (:meth:`PoseTracker.reacquire`)."""
+        with self._lock:
+            self._tracker.reacquire(body)
+
     def publishers(self, body: str, now_s: float | None = None) -> frozenset[int]:
         now = self._clock() if now_s is None else now_s
         with self._lock:
@@ -300,3 +314,15 @@ class PoseSubscriber:
         for s in self._subs:
             s.undeclare()
         self._subs = []
+
+
+def checked_subscriber(session: zenoh.Session, *, keys: KeyConfig, bodies: Sequence[str],
+                       clock: Clock = time.monotonic,
+                       cfg: PlausibilityConfig | None = None) -> PoseSubscriber:
+    """A :class:`PoseSubscriber` with every ingest check of ``cfg`` (future bound included).
+
+    The one way the app subscribes to poses, for the carrier source and the external-vision
+    forwarder alike, so no path reads mocap without the same checks."""
+    cfg = cfg or PlausibilityConfig()
+    return PoseSubscriber(session, keys=keys, bodies=bodies, clock=clock,
+                          ingest=PlausibilityCheck(cfg), max_future_s=cfg.max_future_s)

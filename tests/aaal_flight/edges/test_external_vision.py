@@ -15,12 +15,18 @@ from aaal_flight.edges.external_vision import (
     ExternalVisionForwarder,
     odometry_from_pose,
 )
-from mocap.base.frames import quat_from_yaw, quat_to_rotmat
-from mocap.streams.schema import PoseMessage
+from mocap.base.frames import quat_enu_flu_to_ned_frd, quat_from_yaw, quat_to_rotmat
+from mocap.streams.schema import KeyConfig, PoseMessage
 from mocap.streams.tracker import PoseTracker
-from mocap.streams.zenoh_io import PosePublisher, PoseSubscriber, loopback_config, open_session
+from mocap.streams.zenoh_io import (
+    PosePublisher,
+    PoseSubscriber,
+    checked_subscriber,
+    loopback_config,
+    open_session,
+)
 from sim_stub.world import running_stub
-from tests.mocap.conftest import free_port
+from tests.mocap.conftest import free_port, wait_until
 from tests.sim_stub.conftest import mavsdk_system, wait_for
 
 
@@ -69,6 +75,53 @@ def test_that_only_new_fresh_visible_samples_are_forwarded() -> None:
     assert fwd.due(1.2) is None and fwd.counters.stale == 1         # 170 ms old
     tr.update(_pose(t=1.21, seq=2, occluded=True), 1.21)
     assert fwd.due(1.22) is None and fwd.counters.occluded == 1
+
+
+def test_that_a_sample_stamped_after_the_local_clock_is_not_forwarded() -> None:
+    tr = PoseTracker(max_future_s=1.0)
+    fwd = ExternalVisionForwarder(tr.latest, send=lambda o: None)
+    tr.update(_pose(t=1.02, seq=0), 1.0)
+    assert fwd.due(1.0) is None and fwd.counters.future == 1
+
+
+def test_that_jumps_flips_and_future_stamps_never_reach_ekf2_over_zenoh() -> None:
+    # The forwarder's subscriber is the app's (checked_subscriber); before, it had no checks
+    # and a 7 m jump, a 180° yaw and a +30 s stamp were all forwarded.
+    port = free_port()
+    session = open_session(loopback_config(listen_port=port))
+    sub = checked_subscriber(session, keys=KeyConfig(), bodies=["follower"])
+    pub_s = open_session(loopback_config(connect_ports=[port]))
+    pub = PosePublisher(pub_s, "follower")
+    sent: list[object] = []
+    fwd = ExternalVisionForwarder(sub.latest, send=sent.append)
+    forwarded = []
+    try:
+        assert wait_until(lambda: pub.matched, 5.0)
+        bad = {"jump": dict(p=(8.0, 0.0, 1.0)), "flip": dict(q=tuple(quat_from_yaw(math.pi))),
+               "future": dict(dt=30.0)}
+        for k in range(12):
+            t = time.monotonic()
+            kind = (None, "jump", "flip", "future")[k % 4]
+            kw = bad.get(kind, {}) if kind else {}
+            pub.publish(t + kw.get("dt", 0.0), kw.get("p", (1.0, 0.0, 1.0)),
+                        kw.get("q", (1.0, 0.0, 0.0, 0.0)))
+            time.sleep(0.02)
+            o = fwd.due(time.monotonic())
+            if o is not None:
+                forwarded.append(o)
+        assert wait_until(lambda: sub.body_counters("follower").received >= 12, 5.0)
+    finally:
+        pub.close()
+        pub_s.close()
+        sub.close()
+        session.close()
+    assert forwarded, "the good samples are forwarded"
+    for o in forwarded:
+        assert np.allclose(o.p_ned_m, (0.0, 1.0, -1.0))                   # never the jump
+        assert np.allclose(o.q_ned_frd_wxyz, quat_enu_flu_to_ned_frd(np.array([1.0, 0, 0, 0])))
+        assert o.time_usec < (time.monotonic() + 1.0) * 1e6              # never +30 s
+    c = sub.body_counters("follower")
+    assert c.future == 3 and dict(c.rejected_by_reason) == {"step": 3, "angular_rate": 3}
 
 
 def _publish_circle(port: int, stop: threading.Event) -> None:

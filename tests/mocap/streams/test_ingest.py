@@ -74,8 +74,31 @@ def test_that_implausible_samples_are_rejected_with_their_reason(prev, msg, reas
 def test_that_plausible_motion_and_reacquisition_after_a_gap_are_accepted() -> None:
     check = PlausibilityCheck()
     assert check(_m(1.0), _m(1.01, p=(0.05, 0.0, 1.02), q=tuple(quat_from_yaw(0.1)))) is None
-    assert check(_m(1.0), _m(2.0, p=(3.0, 0.0, 1.0))) is None  # 1 s gap: starts afresh
+    assert check(_m(1.0), _m(2.0, p=(3.0, 0.0, 1.0))) is None  # 1 s gap: 3 m/s, no step bound
     assert check(None, _m(1.0, p=(100.0, 0.0, 1.0))) is None
+
+
+@pytest.mark.parametrize("gap_s, p, q, reason", [
+    (1.0, (20.0, 0.0, 1.0), (1, 0, 0, 0), "speed_xy"),        # 20 m in 1 s
+    (0.6, (0.0, 0.0, 5.0), (1, 0, 0, 0), "speed_z"),          # 4 m up in 0.6 s
+    (0.6, (0.0, 0.0, 1.0), tuple(quat_from_yaw(3.14)), None),  # 180° in 0.6 s: 5 rad/s
+    (0.06, (0.0, 0.0, 1.0), tuple(quat_from_yaw(3.14)), "angular_rate"),
+])
+def test_that_the_checks_hold_across_a_gap(gap_s, p, q, reason) -> None:
+    # Before: past reset_after_s every check was skipped, so any pose was taken after a gap.
+    check = PlausibilityCheck()
+    assert check(_m(1.0), _m(1.0 + gap_s, p=p, q=q)) == reason
+
+
+def test_that_a_drag_resuming_after_a_gap_stays_refused_until_reacquired() -> None:
+    tr = PoseTracker(ingest=PlausibilityCheck())
+    tr.update(_m(1.0, seq=0), 1.0)
+    # 0.6 s of silence, then the stream resumes 7.9 m away and keeps going
+    for k in range(10):
+        t = 1.6 + 0.01 * k
+        assert not tr.update(_m(t, p=(7.9 + 0.01 * k, 0.0, 1.0), seq=1 + k), t)
+    assert tr.latest("f", 1.7).msg.p_enu_m[0] == 0.0
+    assert tr.suspect("f", 1.7) == "jump"
 
 
 def test_that_the_tracker_counts_rejections_from_the_plausibility_check() -> None:
