@@ -1,4 +1,5 @@
-"""``aaal calibrate``: camera intrinsics from ChArUco board images, written as OpenCV YAML."""
+"""``aaal calibrate``: camera intrinsics from ChArUco board images, written as OpenCV YAML or
+ROS camera_info YAML (``--format``)."""
 
 from __future__ import annotations
 
@@ -29,6 +30,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[ty
                    help="COLSxROWS[:SQUARE_M:MARKER_M[:DICT]], as measured on the print "
                         "(default: %(default)s)")
     p.add_argument("--out", default="camera.yaml", help="YAML file (default: %(default)s)")
+    p.add_argument("--format", choices=("opencv", "ros"), default="opencv",
+                   help="OpenCV FileStorage YAML or ROS camera_info YAML (both are read back "
+                        "by the camera source; default: %(default)s)")
     p.add_argument("--max-rms-px", type=float, default=1.0,
                    help="refuse a calibration with a larger RMS error (default: 1.0 px)")
     p.add_argument("--min-images", type=int, default=5,
@@ -56,7 +60,7 @@ def run(args: argparse.Namespace) -> int:
             print(f"aaal calibrate: refused: {exc}", file=sys.stderr)
         return 1
     cal = res.calibration
-    write_calibration(args.out, cal)
+    write_calibration(args.out, cal, args.format)
     k = cal.camera_matrix
     out = {"ok": True, "path": args.out, "reprojection_error_px": cal.reprojection_error_px,
            "image_width": cal.image_width, "image_height": cal.image_height,

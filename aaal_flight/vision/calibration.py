@@ -1,8 +1,10 @@
 """Camera calibration: the ChArUco board, intrinsic calibration, and the YAML file.
 
-The file is OpenCV ``FileStorage`` YAML with ``camera_matrix`` (3×3), ``distortion_coefficients``,
-``image_width`` and ``image_height`` (and, when written here, ``reprojection_error_px``), the
-layout that OpenCV's own calibration samples write, so files from other tools load too.
+Two file formats, told apart by their content: OpenCV ``FileStorage`` YAML with
+``camera_matrix`` (3×3), ``distortion_coefficients``, ``image_width`` and ``image_height`` (and,
+when written here, ``reprojection_error_px``), the layout that OpenCV's own calibration samples
+write; and ROS ``camera_info`` YAML (``camera_calibration``'s output, what most teams already
+have: :mod:`aaal_flight.vision.camera_info`).
 A missing file, a missing key or a malformed value raises :class:`CalibrationError`
 (a :class:`~mocap.base.tomlconf.ConfigError`: ``file: key: problem``).
 """
@@ -13,6 +15,7 @@ import re
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Literal
 
 import cv2
 import numpy as np
@@ -41,7 +44,13 @@ class Calibration:
                                       self.image_height)
 
 
-def write_calibration(path: str | Path, cal: Calibration) -> None:
+def write_calibration(path: str | Path, cal: Calibration,
+                      fmt: Literal["opencv", "ros"] = "opencv") -> None:
+    """Write ``cal`` as OpenCV FileStorage YAML or as ROS camera_info YAML."""
+    if fmt == "ros":
+        from aaal_flight.vision.camera_info import write_camera_info
+        write_camera_info(path, cal)
+        return
     fs = cv2.FileStorage(str(path), cv2.FILE_STORAGE_WRITE | cv2.FILE_STORAGE_FORMAT_YAML)
     if not fs.isOpened():
         raise CalibrationError(str(path), "", "cannot open the file for writing")
@@ -56,11 +65,15 @@ def write_calibration(path: str | Path, cal: Calibration) -> None:
 
 
 def read_calibration(path: str | Path) -> Calibration:
-    """Read a calibration YAML; refuses a missing file/key or a non-physical matrix."""
+    """Read a calibration YAML (OpenCV or ROS camera_info); refuses a missing file/key or a
+    non-physical matrix."""
     p = Path(path)
     src = str(p)
     if not p.is_file():
         raise CalibrationError(src, "", "calibration file not found")
+    from aaal_flight.vision.camera_info import is_camera_info, read_camera_info
+    if is_camera_info(p):
+        return read_camera_info(p)
     try:
         fs = cv2.FileStorage(src, cv2.FILE_STORAGE_READ)
     except (cv2.error, SystemError) as exc:  # the binding reports a parse error either way
@@ -90,6 +103,15 @@ def read_calibration(path: str | Path) -> Calibration:
         rms = None if rms_node.empty() else float(rms_node.real())
     finally:
         fs.release()
+    return checked(src, k, d, width, height, rms)
+
+
+def checked(src: str, k: np.ndarray, d: np.ndarray, width: int, height: int,
+            rms: float | None) -> Calibration:
+    """The calibration, once its matrix is a camera's for that image and its numbers finite."""
+    if not (width > 0 and height > 0):
+        raise CalibrationError(src, "image_width", f"expected a positive image size, got "
+                                                   f"{width}x{height}")
     if not (k[0, 0] > 0 and k[1, 1] > 0 and 0 < k[0, 2] < width and 0 < k[1, 2] < height):
         raise CalibrationError(src, "camera_matrix", f"not a camera matrix for a "
                                                      f"{width}x{height} image: {k.tolist()}")

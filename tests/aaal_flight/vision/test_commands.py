@@ -72,11 +72,13 @@ def _write_views(tmp_path, views):
     return paths
 
 
-def test_that_calibrate_writes_a_yaml_with_the_known_intrinsics(tmp_path, capsys):
+@pytest.mark.parametrize("fmt", ["opencv", "ros"])
+def test_that_calibrate_writes_a_yaml_with_the_known_intrinsics(tmp_path, capsys, fmt):
     paths = _write_views(tmp_path, render_board_views(BoardConfig(), TRUE_CAM, 25, seed=2))
     out = tmp_path / "camera.yaml"
     assert main(["calibrate", *paths, "--board", "7x5:0.04:0.03:DICT_5X5_100",
-                 "--out", str(out), "--json"]) == 0
+                 "--out", str(out), "--json", "--format", fmt]) == 0
+    assert ("distortion_model" in out.read_text()) == (fmt == "ros")  # camera_info's key
     info = json.loads(capsys.readouterr().out)
     assert info["ok"] and info["images_used"] == 25 and info["reprojection_error_px"] < 0.5
     cal = read_calibration(out)
