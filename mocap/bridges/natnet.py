@@ -1,163 +1,125 @@
 """OptiTrack NatNet → Zenoh bridge: ``python -m mocap.bridges.natnet --config natnet.toml``.
 
-Motive streams frames of data (message id 7) over UDP, by default to the multicast group
-239.255.42.99 on port 1511. This bridge parses NatNet 3.x/4.0 frames (the layout of the NatNet
-SDK's packet client: marker sets, unlabeled markers, rigid bodies, skeletons, labeled markers,
-force plates, devices, timing), converts each rigid body from Motive's Y-up frame to ENU/FLU
-(:mod:`mocap.streams.ingest`), and publishes it with :class:`mocap.streams.zenoh_io.PosePublisher`.
+Three ways to meet Motive (``[natnet]``):
 
-Per rigid body: NatNet's "tracking valid" bit clear → ``occluded``; mean marker error →
-``quality = max(0, 1 − error / marker_error_zero_quality_m)``. Capture time: the local receive
-time minus Motive's own latency (transmit − mid-exposure stamps, in ticks of
-``clock_frequency_hz``) when that frequency is configured, else the receive time.
+* **unicast** (``server_address`` set, ``multicast_group = ""``): NAT_CONNECT from one socket
+  to Motive's command port; Motive answers NAT_SERVERINFO and streams frames back to that
+  socket while the client sends NAT_KEEPALIVE every ``keepalive_s``.
+* **multicast with a command channel** (``server_address`` and ``multicast_group`` set):
+  NAT_CONNECT and model-definition requests on the command port, frames from the group.
+* **passive multicast** (``server_address = ""``): frames from the group only; the stream's
+  version must be given (``natnet_version`` / ``--natnet-version``), names come from the
+  config only. With ``multicast_group = ""`` too it is a plain UDP listener on
+  ``bind_address:data_port`` (behind a relay, or in tests).
+
+The stream version comes from NAT_SERVERINFO when there is a command channel. Rigid-body
+names come from the model definitions (NAT_REQUEST_MODELDEF after connecting, again when a
+frame says Motive's assets changed, when an unknown id appears, and every
+``modeldef_refresh_s``); ``rigid_bodies`` in the config overrides them by id. While the names
+are stale (assets changed, no new definitions yet) bodies named by the definitions are held
+back and counted, so an id that Motive re-used for another asset is never published under the
+old name. Each rigid body becomes a pose in ENU/FLU (Motive's Y-up converted, Z-up as is), the
+tracking-valid bit ``occluded`` and the mean marker error ``quality = max(0, 1 − error /
+marker_error_zero_quality_m)``. Capture time: receive time minus Motive's own latency (transmit
+− mid-exposure stamps over the server's clock frequency), plus the clock offset onto the app's
+clock when the bridge runs elsewhere (docs/mocap.md, "Clocks").
+
+Everything refused is counted by reason in :class:`mocap.bridges.status.StatusBook`, shown in
+the status line while running and published with the bridge status.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
-import socket
-import struct
 import sys
-import time
-from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Literal
 
 from mocap.base.tomlconf import ConfigError, bounds, load, positive
+from mocap.bridges import natnet_wire as wire
+from mocap.bridges.natnet_wire import NatNetError, NatNetFrame, parse_frame
+from mocap.bridges.status import StatusBook
 from mocap.streams.ingest import yup_quat_to_enu_flu, yup_vec_to_enu
-from mocap.streams.schema import PoseMessage
-from mocap.streams.zenoh_io import PosePublisher, ZenohConfig, open_session
+from mocap.streams.schema import PoseMessage, check_body_name
+from mocap.streams.zenoh_io import ZenohConfig
 
-NAT_FRAMEOFDATA = 7
-
-_I32 = struct.Struct("<i")
-_U16X2 = struct.Struct("<HH")
-_RIGID = struct.Struct("<i3f4ffh")  # id, x y z, qx qy qz qw, mean marker error, params
-_TIMING = struct.Struct("<IIdQQQhi")  # timecode, sub, timestamp, 3 hi-res stamps, params, end
-
-
-class NatNetError(ValueError):
-    """A datagram was not a NatNet 3.x frame of data (with where parsing stopped)."""
-
-
-@dataclass(frozen=True)
-class RigidBody:
-    """One rigid body as Motive sends it: its own frame (Y-up by default), scalar-LAST quat."""
-
-    id: int
-    position_m: tuple[float, float, float]
-    q_xyzw: tuple[float, float, float, float]
-    mean_marker_error_m: float
-    tracking_valid: bool
-
-
-@dataclass(frozen=True)
-class NatNetFrame:
-    frame_number: int
-    rigid_bodies: tuple[RigidBody, ...]
-    timestamp_s: float           # Motive's clock, seconds since its start
-    stamp_mid_exposure: int      # hi-res ticks
-    stamp_transmit: int
-
-
-class _Reader:
-    def __init__(self, data: bytes) -> None:
-        self.data = data
-        self.off = 0
-
-    def take(self, s: struct.Struct, what: str) -> tuple:
-        if self.off + s.size > len(self.data):
-            raise NatNetError(f"frame ends at byte {len(self.data)} inside {what} "
-                              f"(needs {s.size} bytes at {self.off})")
-        v = s.unpack_from(self.data, self.off)
-        self.off += s.size
-        return v
-
-    def count(self, what: str) -> int:
-        (n,) = self.take(_I32, what + " count")
-        if n < 0 or n > 100_000:
-            raise NatNetError(f"{what} count {n} is implausible at byte {self.off - 4}")
-        return n
-
-    def skip(self, n: int, what: str) -> None:
-        if self.off + n > len(self.data):
-            raise NatNetError(f"frame ends at byte {len(self.data)} inside {what}")
-        self.off += n
-
-    def cstring(self, what: str) -> str:
-        end = self.data.find(b"\0", self.off)
-        if end < 0:
-            raise NatNetError(f"unterminated {what} at byte {self.off}")
-        s = self.data[self.off:end].decode("utf-8", errors="replace")
-        self.off = end + 1
-        return s
-
-
-def _rigid_body(r: _Reader) -> RigidBody:
-    rb_id, x, y, z, qx, qy, qz, qw, err, params = r.take(_RIGID, "rigid body")
-    return RigidBody(rb_id, (x, y, z), (qx, qy, qz, qw), err, bool(params & 0x01))
-
-
-def parse_frame(datagram: bytes) -> NatNetFrame:
-    """Parse one NatNet 3.x frame-of-data datagram (header included)."""
-    r = _Reader(bytes(datagram))
-    msg_id, n_bytes = r.take(_U16X2, "header")
-    if msg_id != NAT_FRAMEOFDATA:
-        raise NatNetError(f"message id {msg_id} is not a frame of data ({NAT_FRAMEOFDATA})")
-    if n_bytes != len(r.data) - 4:
-        raise NatNetError(f"header says {n_bytes} payload bytes, datagram has "
-                          f"{len(r.data) - 4}")
-    (frame_number,) = r.take(_I32, "frame number")
-    for _ in range(r.count("marker set")):
-        r.cstring("marker set name")
-        r.skip(12 * r.count("marker"), "marker set")
-    r.skip(12 * r.count("unlabeled marker"), "unlabeled markers")
-    bodies = [_rigid_body(r) for _ in range(r.count("rigid body"))]
-    for _ in range(r.count("skeleton")):
-        r.take(_I32, "skeleton id")
-        for _ in range(r.count("skeleton bone")):
-            _rigid_body(r)  # bones are rigid bodies of their own; not bridged
-    r.skip(26 * r.count("labeled marker"), "labeled markers")
-    for what in ("force plate", "device"):
-        for _ in range(r.count(what)):
-            r.take(_I32, what + " id")
-            for _ in range(r.count(what + " channel")):
-                r.skip(4 * r.count(what + " channel frame"), what + " channel data")
-    _tc, _tc_sub, t_s, st_exp, _st_rx, st_tx, _params, _eod = r.take(_TIMING, "timing")
-    return NatNetFrame(frame_number, tuple(bodies), t_s, st_exp, st_tx)
+__all__ = ["NatNetConfig", "NatNetError", "NatNetSession", "frame_to_poses", "parse_frame"]
 
 
 @dataclass(frozen=True)
 class NatNetConfig:
-    """Where Motive's stream arrives and how its rigid bodies map onto our bodies."""
+    """Where Motive is, how its stream arrives and how its rigid bodies map onto our bodies."""
 
+    server_address: str = ""         # Motive's address; "" = passive multicast listener
+    command_port: int = field(default=1510, metadata=bounds(1, 65535))
     data_port: int = field(default=1511, metadata=bounds(1, 65535))
     bind_address: str = "0.0.0.0"
     multicast_group: str = "239.255.42.99"  # "" for a unicast stream
+    natnet_version: str = ""         # e.g. "4.1"; needed without a command channel
     up_axis: Literal["y", "z"] = "y"
-    # NatNet streaming id → body name; ids not listed are bridged as "rb<id>".
+    # NatNet streaming id → body name; overrides the names of the model definitions.
     rigid_bodies: tuple[tuple[int, str], ...] = ()
     only_listed: bool = False
-    clock_frequency_hz: float = field(default=0.0, metadata=bounds(0.0, None))
+    use_model_names: bool = True
+    clock_frequency_hz: float = field(default=0.0, metadata=bounds(0.0, None))  # 0: server's
     marker_error_zero_quality_m: float = field(default=0.01, metadata=positive())
+    keepalive_s: float = field(default=1.0, metadata=positive())
+    connect_retry_s: float = field(default=1.0, metadata=positive())
+    modeldef_retry_s: float = field(default=1.0, metadata=positive())
+    modeldef_refresh_s: float = field(default=10.0, metadata=positive())
+    # Motive's own latency (transmit − mid-exposure) above this is not believed.
+    max_motive_latency_s: float = field(default=0.5, metadata=positive())
+
+    def __post_init__(self) -> None:
+        if not self.server_address and not self.natnet_version:
+            raise ValueError("a passive listener (server_address = \"\") needs natnet_version, "
+                             "e.g. \"4.1\"")
+        if self.natnet_version:
+            try:
+                wire.parse_version(self.natnet_version)
+            except NatNetError as exc:
+                raise ValueError(f"natnet_version {self.natnet_version!r}: {exc}") from None
+        for _, name in self.rigid_bodies:
+            check_body_name(name)
+
+    @property
+    def unicast(self) -> bool:
+        return bool(self.server_address) and not self.multicast_group
 
 
-def frame_to_poses(frame: NatNetFrame, cfg: NatNetConfig, t_receive_s: float
+def frame_to_poses(frame: NatNetFrame, cfg: NatNetConfig, t_receive_s: float, *,
+                   names: dict[int, str] | None = None, hold: frozenset[int] = frozenset(),
+                   clock_frequency_hz: float = 0.0, book: StatusBook | None = None
                    ) -> list[PoseMessage]:
-    """Our pose messages (ENU/FLU, scalar-first) for the rigid bodies of one frame."""
-    names = dict(cfg.rigid_bodies)
+    """Our pose messages (ENU/FLU, scalar-first) for the rigid bodies of one frame.
+
+    ``names`` maps ids to body names (the model definitions merged with the config); ids
+    without a name are published as ``rb<id>`` unless ``cfg.only_listed``; ids in ``hold`` are
+    not published (their name is not known to be current). Bodies refused
+    (never seen, non-finite) are counted in ``book``.
+    """
+    names = dict(cfg.rigid_bodies) if names is None else names
+    listed = dict(cfg.rigid_bodies)
     t_cap = t_receive_s
-    if cfg.clock_frequency_hz > 0 and frame.stamp_transmit >= frame.stamp_mid_exposure:
-        t_cap -= (frame.stamp_transmit - frame.stamp_mid_exposure) / cfg.clock_frequency_hz
+    freq = cfg.clock_frequency_hz or clock_frequency_hz
+    if freq > 0:
+        lat = (frame.stamp_transmit - frame.stamp_mid_exposure) / freq
+        if 0.0 <= lat <= cfg.max_motive_latency_s:
+            t_cap -= lat
+        elif book is not None:
+            book.count("implausible_motive_latency")
     out = []
     for rb in frame.rigid_bodies:
-        if cfg.only_listed and rb.id not in names:
+        if (cfg.only_listed and rb.id not in listed) or rb.id in hold:
             continue
+        body = names.get(rb.id, f"rb{rb.id}")
         qx, qy, qz, qw = rb.q_xyzw
         q = (qw, qx, qy, qz)
         n = sum(c * c for c in q) ** 0.5
-        if n < 1e-6:  # Motive sends a zero quaternion for a body never seen
+        if not n > 1e-6:  # Motive sends a zero quaternion for a body never seen
+            if book is not None:
+                book.count("never_seen", body=body)
             continue
         q = tuple(c / n for c in q)
         if cfg.up_axis == "y":
@@ -165,109 +127,222 @@ def frame_to_poses(frame: NatNetFrame, cfg: NatNetConfig, t_receive_s: float
         else:
             p = rb.position_m
         quality = max(0.0, 1.0 - rb.mean_marker_error_m / cfg.marker_error_zero_quality_m)
-        out.append(PoseMessage(body=names.get(rb.id, f"rb{rb.id}"), t_capture_s=t_cap,
-                               p_enu_m=p, q_wxyz=q, quality=quality,  # type: ignore[arg-type]
-                               occluded=not rb.tracking_valid))
+        try:
+            out.append(PoseMessage(body=body, t_capture_s=t_cap, p_enu_m=p,  # type: ignore[arg-type]
+                                   q_wxyz=q, quality=min(1.0, quality),  # type: ignore[arg-type]
+                                   occluded=not rb.tracking_valid))
+        except ValueError:  # NaN, or an error that makes quality NaN
+            if book is not None:
+                book.count("bad_pose", body=body)
     return out
 
 
-def open_socket(cfg: NatNetConfig) -> socket.socket:
-    """UDP socket receiving Motive's data stream (joined to the multicast group if any)."""
-    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM, socket.IPPROTO_UDP)
-    s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
-    s.bind((cfg.bind_address, cfg.data_port))
-    if cfg.multicast_group:
-        mreq = socket.inet_aton(cfg.multicast_group) + socket.inet_aton(
-            "0.0.0.0" if cfg.bind_address in ("", "0.0.0.0") else cfg.bind_address)
-        s.setsockopt(socket.IPPROTO_IP, socket.IP_ADD_MEMBERSHIP, mreq)
-    return s
+class NatNetSession:
+    """The client's protocol state (pure: datagrams and the time in, packets and poses out).
 
+    :meth:`due` says which requests to send now (NAT_CONNECT until answered, keep-alives in
+    unicast, model-definition requests); :meth:`feed` takes one datagram and returns the poses
+    to publish. Every refused datagram or body is counted in ``book``.
+    """
 
-@dataclass
-class BridgeStats:
-    frames: int = 0
-    malformed: int = 0
-    published: int = 0
-    occluded: int = 0
+    def __init__(self, cfg: NatNetConfig, book: StatusBook) -> None:
+        self.cfg, self.book = cfg, book
+        self.commands = bool(cfg.server_address)
+        self.version: wire.Version | None = (
+            wire.parse_version(cfg.natnet_version) if cfg.natnet_version and not self.commands
+            else None)
+        self.server: wire.ServerInfo | None = None
+        self.model_names: dict[int, str] | None = None
+        self.names_stale = False
+        self.refused = ""           # set when the server speaks a version we cannot parse
+        self._last_connect = -1e18
+        self._last_keepalive = -1e18
+        self._last_modeldef_req = -1e18
+        self._last_modeldef = -1e18
+        self._want_modeldef = self.commands and cfg.use_model_names
+        self._last_frame: int | None = None
+        self.frames = 0
+        book.set_state("connecting" if self.commands else "listening")
 
+    # ----------------------------------------------------------------------- requests
+    def due(self, now_s: float) -> list[bytes]:
+        if not self.commands or self.refused:
+            return []
+        out = []
+        c = self.cfg
+        if self.server is None:
+            if now_s - self._last_connect >= c.connect_retry_s:
+                self._last_connect = now_s
+                out.append(wire.connect_packet())
+            return out
+        if c.unicast and now_s - self._last_keepalive >= c.keepalive_s:
+            self._last_keepalive = now_s
+            out.append(wire.request_packet(wire.NAT_KEEPALIVE))
+        if c.use_model_names and now_s - self._last_modeldef >= c.modeldef_refresh_s:
+            self._want_modeldef = True
+        if self._want_modeldef and now_s - self._last_modeldef_req >= c.modeldef_retry_s:
+            self._last_modeldef_req = now_s
+            out.append(wire.request_packet(wire.NAT_REQUEST_MODELDEF))
+        return out
 
-def run_bridge(sock: socket.socket, cfg: NatNetConfig, publish: Callable[[PoseMessage], None],
-               *, clock: Callable[[], float] = time.monotonic, max_frames: int | None = None,
-               idle_timeout_s: float | None = None) -> BridgeStats:
-    """Receive, convert and publish until ``max_frames`` frames or ``idle_timeout_s`` silence."""
-    stats = BridgeStats()
-    sock.settimeout(idle_timeout_s)
-    while max_frames is None or stats.frames < max_frames:
+    # ------------------------------------------------------------------------ datagrams
+    def feed(self, data: bytes, t_receive_s: float) -> list[PoseMessage]:
         try:
-            data = sock.recv(65536)
-        except TimeoutError:
-            break
-        t_rx = clock()
-        try:
-            frame = parse_frame(data)
+            mid = wire.message_id(data)
         except NatNetError:
-            stats.malformed += 1
-            continue
-        stats.frames += 1
-        for msg in frame_to_poses(frame, cfg, t_rx):
-            publish(msg)
-            stats.published += 1
-            stats.occluded += msg.occluded
-    return stats
+            self.book.count("malformed_frame")
+            return []
+        if mid == wire.NAT_FRAMEOFDATA:
+            return self._frame(data, t_receive_s)
+        if mid == wire.NAT_SERVERINFO and self.commands:
+            self._server_info(data)
+        elif mid == wire.NAT_MODELDEF and self.commands:
+            self._modeldefs(data, t_receive_s)
+        elif mid in (wire.NAT_RESPONSE, wire.NAT_MESSAGESTRING, wire.NAT_UNRECOGNIZED_REQUEST):
+            pass  # answers to commands we do not send, or Motive's log text
+        else:
+            self.book.count("unknown_message")
+        return []
+
+    def _server_info(self, data: bytes) -> None:
+        try:
+            info = wire.parse_server_info(data)
+        except NatNetError:
+            self.book.count("malformed_serverinfo")
+            return
+        try:
+            self.version = wire.check_version(info.natnet_version[:2])  # type: ignore[arg-type]
+        except NatNetError as exc:
+            self.refused = f"{info.app_name}: {exc}"
+            self.book.count("unsupported_version")
+            self.book.set_state("refused", self.refused)
+            return
+        self.server = info
+        v = ".".join(str(x) for x in info.natnet_version)
+        self.book.set_state("streaming" if not self.cfg.use_model_names else "waiting_modeldef",
+                            f"{info.app_name} {'.'.join(map(str, info.app_version))}, NatNet {v}")
+
+    def _modeldefs(self, data: bytes, now_s: float) -> None:
+        if self.version is None:
+            self.book.count("modeldef_before_serverinfo")
+            return
+        try:
+            defs = wire.parse_modeldefs(data, self.version)
+        except NatNetError:
+            self.book.count("malformed_modeldef")
+            return
+        names: dict[int, str] = {}
+        for rb_id, name in defs.rigid_bodies:
+            try:
+                names[rb_id] = check_body_name(name)
+            except ValueError:
+                self.book.count("bad_asset_name")  # published as rb<id>
+        self.model_names = names
+        self.names_stale = False
+        self._want_modeldef = False
+        self._last_modeldef = now_s
+        if self.book.state == "waiting_modeldef":
+            self.book.set_state("streaming", self.book.detail)
+
+    def _frame(self, data: bytes, t_rx: float) -> list[PoseMessage]:
+        if self.refused:
+            self.book.count("unsupported_version")
+            return []
+        if self.version is None:
+            self.book.count("frame_before_serverinfo")
+            return []
+        try:
+            frame = parse_frame(data, self.version)
+        except NatNetError:
+            self.book.count("malformed_frame")
+            return []
+        self.frames += 1
+        if self._last_frame is not None:
+            gap = frame.frame_number - self._last_frame - 1
+            if frame.frame_number <= self._last_frame:
+                # A late datagram (never move back in time) or Motive restarted its count.
+                if self._last_frame - frame.frame_number < 1000:
+                    self.book.count("out_of_order_frame")
+                    return []
+            elif gap > 0:
+                self.book.dropped(gap)
+        self._last_frame = frame.frame_number
+        if frame.models_changed and self.commands and self.cfg.use_model_names:
+            self.names_stale = True
+            self._want_modeldef = True
+        names, held = self._names(frame)
+        freq = self.server.clock_frequency_hz if self.server is not None else 0
+        return frame_to_poses(frame, self.cfg, t_rx, names=names, hold=held,
+                              clock_frequency_hz=freq, book=self.book)
+
+    def _names(self, frame: NatNetFrame) -> tuple[dict[int, str], frozenset[int]]:
+        """Names usable for this frame, and the ids that may not be named yet (held back)."""
+        listed = dict(self.cfg.rigid_bodies)
+        if not (self.commands and self.cfg.use_model_names):
+            return listed, frozenset()
+        held = set()
+        for rb in frame.rigid_bodies:
+            if rb.id in listed:
+                continue
+            if self.model_names is None or self.names_stale:
+                self.book.count("held_names_stale")
+                held.add(rb.id)
+            elif rb.id not in self.model_names:
+                self.book.count("unknown_id")
+                self._want_modeldef = True
+                held.add(rb.id)
+        return {**self.model_names, **listed} if self.model_names else listed, frozenset(held)
 
 
 @dataclass(frozen=True)
 class BridgeConfig:
     """``natnet.toml``: the ``[natnet]`` stream and the ``[zenoh]`` session."""
 
-    natnet: NatNetConfig = field(default_factory=NatNetConfig)
+    natnet: NatNetConfig = field(default_factory=lambda: NatNetConfig(natnet_version="4.1"))
     zenoh: ZenohConfig = field(default_factory=ZenohConfig)
+    bridge_name: str = "natnet"
+    status_period_s: float = field(default=1.0, metadata=positive())
+
+
+def add_arguments(ap: argparse.ArgumentParser) -> None:
+    ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                    help="override a config value, e.g. natnet.data_port=1511")
+    ap.add_argument("--natnet-version", default=None, metavar="MAJOR.MINOR",
+                    help="stream version for passive multicast (no NAT_CONNECT), e.g. 4.1")
+    ap.add_argument("--frames", type=int, default=None, help="stop after this many frames")
+    ap.add_argument("--idle-timeout-s", type=float, default=None,
+                    help="stop after this long without a datagram")
+    ap.add_argument("--quiet", action="store_true", help="no status line while running")
+    ap.add_argument("--json", action="store_true", help="print the final counts as JSON")
+
+
+def run_from_args(config: str | None, a: argparse.Namespace) -> int:
+    overrides = list(a.set)
+    if a.natnet_version:
+        overrides.append(f'natnet.natnet_version="{a.natnet_version}"')
+    try:
+        cfg = load(BridgeConfig, config, overrides)
+    except ConfigError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    from mocap.bridges.natnet_io import run_bridge_process
+    figures = run_bridge_process(cfg, max_frames=a.frames, idle_timeout_s=a.idle_timeout_s,
+                                 status_lines=not (a.quiet or a.json))
+    if figures is None:
+        return 130
+    print(json.dumps(figures) if a.json else
+          " ".join(f"{k} {v}" for k, v in figures.items() if not isinstance(v, dict)),
+          flush=True)
+    return 1 if figures.get("refused") else 0
 
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m mocap.bridges.natnet",
                                  description="Bridge OptiTrack NatNet rigid bodies to Zenoh.")
     ap.add_argument("--config", help="TOML file with [natnet] and [zenoh] tables")
-    ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
-                    help="override a config value, e.g. natnet.data_port=1511")
-    ap.add_argument("--frames", type=int, default=None, help="stop after this many frames")
-    ap.add_argument("--idle-timeout-s", type=float, default=None,
-                    help="stop after this long without a datagram")
-    ap.add_argument("--json", action="store_true", help="print the final counts as JSON")
+    add_arguments(ap)
     a = ap.parse_args(argv)
-    try:
-        cfg = load(BridgeConfig, a.config, a.set)
-    except ConfigError as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
-    session = open_session(cfg.zenoh)
-    pubs: dict[str, PosePublisher] = {}
-
-    def publish(msg: PoseMessage) -> None:
-        if msg.body not in pubs:
-            pubs[msg.body] = PosePublisher(session, msg.body, keys=cfg.zenoh.keys)
-        pubs[msg.body].publish_message(msg)
-
-    sock = open_socket(cfg.natnet)
-    if not a.json:
-        print(f"natnet: listening on udp {cfg.natnet.bind_address}:{cfg.natnet.data_port}"
-              f"{' group ' + cfg.natnet.multicast_group if cfg.natnet.multicast_group else ''}",
-              flush=True)
-    try:
-        stats = run_bridge(sock, cfg.natnet, publish, max_frames=a.frames,
-                           idle_timeout_s=a.idle_timeout_s)
-    except KeyboardInterrupt:
-        stats = None
-    finally:
-        sock.close()
-        time.sleep(0.05)  # let express puts leave before the session closes
-        session.close()
-    if stats is not None:
-        figures = {"frames": stats.frames, "malformed": stats.malformed,
-                   "published": stats.published, "occluded": stats.occluded}
-        print(json.dumps(figures) if a.json else
-              " ".join(f"{k} {v}" for k, v in figures.items()), flush=True)
-    return 0
+    return run_from_args(a.config, a)
 
 
 if __name__ == "__main__":

@@ -1,4 +1,5 @@
-"""NatNet → Zenoh bridge, with NatNet frames built here byte by byte (no Motive here)."""
+"""NatNet bridge: the protocol state (pure), the conversion, and the process end to end over
+UDP against a NatNet server simulator (no Motive here)."""
 
 from __future__ import annotations
 
@@ -14,105 +15,217 @@ import pytest
 
 from mocap.base.frames import quat_from_yaw
 from mocap.base.tomlconf import ConfigError, build
-from mocap.bridges.natnet import NatNetConfig, NatNetError, frame_to_poses, parse_frame
+from mocap.bridges import natnet_wire as w
+from mocap.bridges.natnet import NatNetConfig, NatNetSession, frame_to_poses
+from mocap.bridges.status import StatusBook, all_status_key
+from mocap.bridges.status import decode as decode_status
+from mocap.streams.schema import KeyConfig
 from mocap.streams.zenoh_io import PoseSubscriber, loopback_config, open_session
+from tests.mocap.bridges import natnet_build as nb
+from tests.mocap.bridges.natnet_sim import NatNetServerSim
 from tests.mocap.conftest import free_port, wait_until
-
-
-def natnet_frame(bodies, frame_number=1, mid_exposure=1_000_000, transmit=1_040_000,
-                 with_extras=True) -> bytes:
-    """A NatNet 3.x frame of data as Motive lays it out; bodies: (id, xyz, q_xyzw, err, valid)."""
-    p = struct.pack("<i", frame_number)
-    if with_extras:  # one marker set with two markers, so the parser must step over it
-        p += struct.pack("<i", 1) + b"follower\0" + struct.pack("<i", 2)
-        p += struct.pack("<6f", *range(6))
-        p += struct.pack("<i", 1) + struct.pack("<3f", 9, 9, 9)   # unlabeled marker
-    else:
-        p += struct.pack("<i", 0) + struct.pack("<i", 0)
-    p += struct.pack("<i", len(bodies))
-    for rb_id, xyz, q, err, valid in bodies:
-        p += struct.pack("<i", rb_id) + struct.pack("<3f", *xyz) + struct.pack("<4f", *q)
-        p += struct.pack("<f", err) + struct.pack("<h", 1 if valid else 0)
-    if with_extras:
-        # one skeleton with one bone, two labeled markers, one force plate, no devices
-        p += struct.pack("<i", 1) + struct.pack("<i", 50) + struct.pack("<i", 1)
-        p += struct.pack("<i", 51) + struct.pack("<7f", 0, 0, 0, 0, 0, 0, 1)
-        p += struct.pack("<f", 0) + struct.pack("<h", 1)
-        p += struct.pack("<i", 2) + (struct.pack("<i3ffhf", 1, 0, 0, 0, 0.01, 0, 0.0)) * 2
-        p += struct.pack("<i", 1) + struct.pack("<i", 3) + struct.pack("<i", 1)
-        p += struct.pack("<i", 2) + struct.pack("<2f", 1.0, 2.0)
-        p += struct.pack("<i", 0)
-    else:
-        p += struct.pack("<iiii", 0, 0, 0, 0)
-    p += struct.pack("<II", 0, 0) + struct.pack("<d", 12.25)
-    p += struct.pack("<QQQ", mid_exposure, mid_exposure + 10, transmit)
-    p += struct.pack("<h", 0) + struct.pack("<i", 0)  # params, end of data
-    return struct.pack("<HH", 7, len(p)) + p
-
 
 # A body in Motive's Y-up frame at x=1, y(up)=2, z=3, yawed +90° about y (up).
 _Q_YUP_YAW90_XYZW = (0.0, math.sin(math.pi / 4), 0.0, math.cos(math.pi / 4))
+UNICAST = NatNetConfig(server_address="127.0.0.1", multicast_group="")
 
 
-def test_that_a_frame_with_every_section_parses_to_its_rigid_bodies() -> None:
-    f = parse_frame(natnet_frame([(1, (1, 2, 3), _Q_YUP_YAW90_XYZW, 0.001, True),
-                                  (2, (0, 1, 0), (0, 0, 0, 1), 0.0, False)], frame_number=77))
-    assert f.frame_number == 77 and f.timestamp_s == 12.25
-    assert [rb.id for rb in f.rigid_bodies] == [1, 2]
-    assert f.rigid_bodies[0].position_m == (1, 2, 3)
-    assert f.rigid_bodies[0].tracking_valid and not f.rigid_bodies[1].tracking_valid
-    assert f.stamp_transmit - f.stamp_mid_exposure == 40_000
+def _frame(version=(4, 1), ids=(1, 2), n=1, params=0) -> bytes:
+    return nb.frame(version, [(i, (1, 2, 3), _Q_YUP_YAW90_XYZW, 0.001, True) for i in ids],
+                    frame_number=n, params=params)
+
+
+def _connected(cfg=UNICAST, version=(4, 1, 0, 0), names=((1, "follower"), (2, "carrier"))):
+    book = StatusBook("natnet", "natnet")
+    s = NatNetSession(cfg, book)
+    assert s.due(0.0) == [w.connect_packet()]
+    s.feed(nb.server_info(version), 0.01)
+    if names is not None:
+        s.feed(nb.modeldef(version[:2], list(names)), 0.02)
+    return s, book
 
 
 def test_that_rigid_bodies_become_enu_poses_with_quality_occlusion_and_latency() -> None:
-    cfg = NatNetConfig(rigid_bodies=((1, "follower"),), clock_frequency_hz=10e6,
-                       marker_error_zero_quality_m=0.004)
-    f = parse_frame(natnet_frame([(1, (1, 2, 3), _Q_YUP_YAW90_XYZW, 0.001, True),
-                                  (2, (0, 1, 0), (0, 0, 0, 1), 0.0, False)]))
-    poses = frame_to_poses(f, cfg, t_receive_s=100.0)
-    fol, other = poses
+    cfg = NatNetConfig(natnet_version="3.0", rigid_bodies=((1, "follower"),),
+                       clock_frequency_hz=10e6, marker_error_zero_quality_m=0.004)
+    f = w.parse_frame(nb.frame((3, 0), [(1, (1, 2, 3), _Q_YUP_YAW90_XYZW, 0.001, True),
+                                        (2, (0, 1, 0), (0, 0, 0, 1), 0.0, False)]), (3, 0))
+    fol, other = frame_to_poses(f, cfg, t_receive_s=100.0)
     assert fol.body == "follower" and other.body == "rb2"
     assert fol.p_enu_m == pytest.approx((1.0, -3.0, 2.0))
     assert np.allclose(fol.q_wxyz, quat_from_yaw(math.pi / 2), atol=1e-6)
     assert fol.quality == pytest.approx(0.75) and not fol.occluded and other.occluded
     assert fol.t_capture_s == pytest.approx(100.0 - 0.004)   # 40 000 ticks at 10 MHz
-    only = frame_to_poses(f, NatNetConfig(rigid_bodies=((1, "f"),), only_listed=True), 1.0)
+    only = frame_to_poses(f, NatNetConfig(natnet_version="3.0", rigid_bodies=((1, "f"),),
+                                          only_listed=True), 1.0)
     assert [p.body for p in only] == ["f"]
-    zup = frame_to_poses(f, NatNetConfig(up_axis="z"), 1.0)
+    zup = frame_to_poses(f, NatNetConfig(natnet_version="3.0", up_axis="z"), 1.0)
     assert zup[0].p_enu_m == pytest.approx((1, 2, 3))
 
 
-@pytest.mark.parametrize("cut", [3, 10, 40, 100, -20, -1])
-def test_that_truncated_frames_raise_a_natnet_error(cut: int) -> None:
-    good = natnet_frame([(1, (1, 2, 3), (0, 0, 0, 1), 0.0, True)])
-    bad = good[:cut]
-    bad = struct.pack("<HH", 7, len(bad) - 4) + bad[4:] if len(bad) >= 4 else bad
-    with pytest.raises(NatNetError):
-        parse_frame(bad)
+def test_that_the_session_connects_keeps_alive_and_asks_for_names() -> None:
+    s, book = _connected(names=None)
+    assert s.version == (4, 1) and s.server.clock_frequency_hz == 10_000_000
+    sent = s.due(0.1)
+    assert w.request_packet(w.NAT_KEEPALIVE) in sent
+    assert w.request_packet(w.NAT_REQUEST_MODELDEF) in sent
+    assert s.due(0.2) == []                       # nothing due again so soon
+    assert s.feed(_frame(), 0.3) == []            # no names yet: held, not "rb1"
+    assert book.counters()["held_names_stale"] == 2
+    s.feed(nb.modeldef((4, 1), [(1, "follower"), (2, "carrier")]), 0.4)
+    assert [m.body for m in s.feed(_frame(n=2), 0.5)] == ["follower", "carrier"]
+    assert book.snapshot(0.5).state == "streaming"
+    assert w.request_packet(w.NAT_KEEPALIVE) in s.due(1.2)
 
 
-def test_that_other_message_ids_and_wrong_sizes_are_refused() -> None:
-    good = natnet_frame([])
-    with pytest.raises(NatNetError, match="message id"):
-        parse_frame(struct.pack("<HH", 5, len(good) - 4) + good[4:])
-    with pytest.raises(NatNetError, match="payload bytes"):
-        parse_frame(good + b"\0")
+def test_that_multicast_with_commands_sends_no_keepalive() -> None:
+    s, _ = _connected(NatNetConfig(server_address="127.0.0.1"))
+    assert w.request_packet(w.NAT_KEEPALIVE) not in s.due(5.0)
 
 
-def test_that_the_bridge_config_refuses_unknown_keys() -> None:
+def test_that_a_model_change_holds_renamed_bodies_until_new_definitions_arrive() -> None:
+    s, book = _connected()
+    assert [m.body for m in s.feed(_frame(n=1), 1.0)] == ["follower", "carrier"]
+    # Motive re-created its assets: id 1 is now the carrier, id 2 is gone.
+    assert s.feed(_frame(ids=(1,), n=2, params=w.FRAME_MODELS_CHANGED), 1.1) == []
+    assert w.request_packet(w.NAT_REQUEST_MODELDEF) in s.due(1.1)
+    assert s.feed(_frame(ids=(1,), n=3), 1.2) == []     # still stale: never "follower"
+    s.feed(nb.modeldef((4, 1), [(1, "carrier")]), 1.3)
+    assert [m.body for m in s.feed(_frame(ids=(1,), n=4), 1.4)] == ["carrier"]
+    assert book.counters()["held_names_stale"] == 2
+
+
+def test_that_an_unknown_id_is_held_and_the_definitions_asked_again() -> None:
+    s, book = _connected()
+    s.due(0.5)
+    assert [m.body for m in s.feed(_frame(ids=(1, 5), n=1), 1.0)] == ["follower"]
+    assert book.counters()["unknown_id"] == 1
+    assert w.request_packet(w.NAT_REQUEST_MODELDEF) in s.due(2.0)
+    cfg = NatNetConfig(server_address="127.0.0.1", multicast_group="",
+                       rigid_bodies=((5, "carrier"),))
+    s2, _ = _connected(cfg)
+    assert [m.body for m in s2.feed(_frame(ids=(1, 5), n=1), 1.0)] == ["follower", "carrier"]
+
+
+def test_that_bad_input_is_counted_never_published() -> None:
+    s, book = _connected()
+    good = _frame(n=10)
+    for bad in (b"", b"\x07\x00", good[:-9], _frame(version=(3, 0), n=11),
+                struct.pack("<HH", 42, 0), good[:40] + b"\xff" * (len(good) - 40)):
+        assert s.feed(bad, 1.0) == []
+    c = book.counters()
+    assert c["malformed_frame"] >= 4 and c["unknown_message"] == 1
+    msgs = s.feed(good, 1.1)
+    assert [m.body for m in msgs] == ["follower", "carrier"]
+    for m in msgs:  # as the bridge does with what it published
+        book.published(m.body, 7, m.t_capture_s, 1.1)
+    assert s.feed(_frame(n=9), 1.2) == [] and book.counters()["out_of_order_frame"] == 1
+    s.feed(_frame(n=15), 1.3)
+    assert book.counters()["dropped_frames"] == 4
+    assert {b.body: b.dropped for b in book.snapshot(1.3).bodies} == {"follower": 4,
+                                                                       "carrier": 4}
+    s.feed(nb.modeldef((4, 1), [(1, "a")])[:-3], 1.4)
+    assert book.counters()["malformed_modeldef"] == 1
+    nan = nb.frame((4, 1), [(1, (math.nan, 0, 0), (0, 0, 0, 1), 0.0, True)], frame_number=16)
+    assert s.feed(nan, 1.5) == [] and book.counters()["bad_pose"] == 1
+
+
+def test_that_frames_before_the_server_answers_and_unsupported_servers_are_refused() -> None:
+    book = StatusBook("natnet", "natnet")
+    s = NatNetSession(UNICAST, book)
+    assert s.feed(_frame(), 0.0) == [] and book.counters()["frame_before_serverinfo"] == 1
+    s.feed(nb.server_info((2, 9, 0, 0)), 0.1)
+    assert s.refused and book.snapshot(0.1).state == "refused"
+    assert s.due(5.0) == [] and s.feed(_frame(version=(3, 0)), 0.2) == []
+
+
+def test_that_a_passive_listener_needs_a_version_and_parses_with_it() -> None:
+    with pytest.raises(ValueError, match="natnet_version"):
+        NatNetConfig()
+    with pytest.raises(ConfigError, match="natnet.toml: .*natnet_version .2.9.: NatNet 2.9 is not"):
+        build(NatNetConfig, {"natnet_version": "2.9"}, source="natnet.toml")
     with pytest.raises(ConfigError, match="natnet.toml: data_prot"):
-        build(NatNetConfig, {"data_prot": 1}, source="natnet.toml")
-    assert build(NatNetConfig, {"rigid_bodies": [[3, "carrier"]]}).rigid_bodies == ((3, "carrier"),)
+        build(NatNetConfig, {"data_prot": 1, "natnet_version": "4.1"}, source="natnet.toml")
+    s = NatNetSession(NatNetConfig(natnet_version="4.0"), StatusBook("n", "natnet"))
+    assert s.due(0.0) == []
+    assert [m.body for m in s.feed(_frame(version=(4, 0)), 0.0)] == ["rb1", "rb2"]
 
 
-def test_that_the_bridge_process_publishes_natnet_frames_on_zenoh_in_enu() -> None:
+def _bridge_cmd(z_port: int, server_port: int, *extra: str) -> list[str]:
+    return [sys.executable, "-m", "mocap.bridges.natnet", "--json",
+            "--set", 'natnet.server_address="127.0.0.1"', "--set", 'natnet.multicast_group=""',
+            "--set", f"natnet.command_port={server_port}",
+            "--set", 'natnet.bind_address="127.0.0.1"',
+            "--set", "natnet.keepalive_s=0.2", "--set", "status_period_s=0.2",
+            "--set", "zenoh.multicast_scouting=false",
+            "--set", f'zenoh.connect=["tcp/127.0.0.1:{z_port}"]', *extra]
+
+
+def test_that_the_bridge_streams_from_a_natnet_server_over_udp_end_to_end() -> None:
+    z_port = free_port()
+    session = open_session(loopback_config(listen_port=z_port))
+    sub = PoseSubscriber(session)
+    statuses = []
+    status_sub = session.declare_subscriber(
+        all_status_key(KeyConfig()), lambda s: statuses.append(decode_status(s.payload.to_bytes())))
+    with NatNetServerSim(rate_hz=120, client_timeout_s=0.8) as sim:
+        proc = subprocess.Popen(_bridge_cmd(z_port, sim.port, "--idle-timeout-s", "1.5"),
+                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        try:
+            assert wait_until(lambda: sub.latest("carrier") is not None, timeout_s=15)
+            s = sub.latest("follower")
+            p, q = sim.pose_of(1, 101)
+            assert s.msg.p_enu_m[0] == pytest.approx(1.0) and s.msg.p_enu_m[2] == pytest.approx(1.0)
+            assert 0 <= s.msg.t_receive_s - s.msg.t_capture_s < 1.0
+            # Hostile datagrams from the server's own address are counted, not published.
+            for _ in range(5):
+                sim.inject(b"\x07\x00junk")
+                sim.inject(_frame(version=(3, 0), n=1))
+            # Motive's assets change mid-stream: id 2 is renamed.
+            sim.set_bodies({1: "follower", 2: "carrier2"})
+            assert wait_until(lambda: sub.latest("carrier2") is not None, timeout_s=10)
+            assert wait_until(lambda: any(st.counter("malformed_frame") >= 10 for st in statuses),
+                              timeout_s=5)
+            # Keep-alives hold the unicast stream beyond the server's client timeout.
+            n_before = sim.frames_sent
+            assert wait_until(lambda: sim.frames_sent > n_before + 120, timeout_s=10)
+            assert sim.connects == 1 and sim.keepalives >= 3 and sim.modeldef_requests >= 2
+            assert sim.requested_version[:2] == (4, 1)
+        finally:
+            sim.client = None  # stop streaming: the bridge ends after its idle timeout
+            out, err = proc.communicate(timeout=20)
+    status_sub.undeclare()
+    sub.close()
+    session.close()
+    assert proc.returncode == 0, err
+    figures = json.loads(out.strip().splitlines()[-1])
+    assert figures["counters"]["malformed_frame"] >= 10
+    assert figures["published"] >= 2 * 120
+    last = statuses[-1]
+    assert last.state == "streaming" and {b.body for b in last.bodies} >= {"follower", "carrier2"}
+    fol = next(b for b in last.bodies if b.body == "follower")
+    assert fol.publisher_id == s.msg.publisher_id and fol.published > 100
+
+
+def test_that_a_server_of_an_unsupported_version_stops_the_bridge() -> None:
+    z_port = free_port()
+    session = open_session(loopback_config(listen_port=z_port))
+    with NatNetServerSim(version=(2, 10, 0, 0)) as sim:
+        r = subprocess.run(_bridge_cmd(z_port, sim.port, "--idle-timeout-s", "5"),
+                           capture_output=True, text=True, timeout=30)
+    session.close()
+    assert r.returncode == 1
+    assert "not supported" in json.loads(r.stdout.strip().splitlines()[-1])["refused"]
+
+
+def test_that_a_passive_listener_takes_frames_on_its_port() -> None:
     z_port, udp_port = free_port(), free_port()
     session = open_session(loopback_config(listen_port=z_port))
     sub = PoseSubscriber(session)
     proc = subprocess.Popen(
         [sys.executable, "-m", "mocap.bridges.natnet", "--json", "--idle-timeout-s", "1.0",
-         "--set", f"natnet.data_port={udp_port}", "--set", 'natnet.multicast_group=""',
-         "--set", 'natnet.bind_address="127.0.0.1"',
+         "--natnet-version", "3.0", "--set", f"natnet.data_port={udp_port}",
+         "--set", 'natnet.multicast_group=""', "--set", 'natnet.bind_address="127.0.0.1"',
          "--set", 'natnet.rigid_bodies=[[1, "follower"]]',
          "--set", "zenoh.multicast_scouting=false",
          "--set", f'zenoh.connect=["tcp/127.0.0.1:{z_port}"]'],
@@ -123,15 +236,10 @@ def test_that_the_bridge_process_publishes_natnet_frames_on_zenoh_in_enu() -> No
 
         def send() -> None:
             n[0] += 1
-            tx.sendto(natnet_frame([(1, (1, 2, 3), _Q_YUP_YAW90_XYZW, 0.0, True)],
-                                   frame_number=n[0]), ("127.0.0.1", udp_port))
-            tx.sendto(b"\x07\x00junk", ("127.0.0.1", udp_port))
+            tx.sendto(_frame(version=(3, 0), ids=(1,), n=n[0]), ("127.0.0.1", udp_port))
 
         assert wait_until(lambda: sub.latest("follower") is not None, timeout_s=10, each=send)
-        s = sub.latest("follower")
-        assert s.msg.p_enu_m == pytest.approx((1.0, -3.0, 2.0))
-        assert np.allclose(s.msg.q_wxyz, quat_from_yaw(math.pi / 2), atol=1e-6)
-        assert 0 <= s.msg.t_receive_s - s.msg.t_capture_s < 1.0
+        assert sub.latest("follower").msg.p_enu_m == pytest.approx((1.0, -3.0, 2.0))
         out, err = proc.communicate(timeout=15)
     finally:
         tx.close()
@@ -141,7 +249,4 @@ def test_that_the_bridge_process_publishes_natnet_frames_on_zenoh_in_enu() -> No
         sub.close()
         session.close()
     assert proc.returncode == 0, err
-    figures = json.loads(out.strip().splitlines()[-1])
-    # Datagrams sent before the bridge bound its socket are lost (UDP); the rest all count.
-    assert 1 <= figures["frames"] <= n[0] and 1 <= figures["malformed"] <= n[0]
-    assert figures["published"] == figures["frames"] and figures["occluded"] == 0
+    assert json.loads(out.strip().splitlines()[-1])["frames"] >= 1
