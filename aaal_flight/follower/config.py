@@ -20,6 +20,7 @@ from aaal_flight.edges.pose_sources import CameraSourceConfig, MocapSourceConfig
 from aaal_flight.edges.vehicle_link import VehicleLinkConfig
 from aaal_flight.ground.config import GroundLinkConfig
 from mocap.base.tomlconf import bounds, load, positive
+from mocap.streams.zenoh_io import unauthenticated_reach
 from safety.config import SafetyConfig
 
 
@@ -62,6 +63,14 @@ class FlightConfig:
     landing: LandingConfig = field(default_factory=LandingConfig)
 
     def __post_init__(self) -> None:
+        # A pose stream anyone on the network can publish to is a remote control of the
+        # follower: a flight's Zenoh session authenticates unless it stays on loopback.
+        z = self.mocap.zenoh
+        if (self.source == "mocap" or self.external_vision.enabled) and \
+                not z.allow_unauthenticated and (why := unauthenticated_reach(z)):
+            raise ValueError(f"mocap.zenoh: {why} with no authentication; set auth.user and "
+                             "auth.password_file (or tls with mutual certificates), or "
+                             "allow_unauthenticated = true if that is meant")
         # The controller must plan within what the supervisor lets through; otherwise the
         # supervisor clamps every aggressive command and the compensators integrate the gap.
         cv, lim = self.controller.vehicle, self.safety.limits

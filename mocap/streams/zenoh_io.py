@@ -39,17 +39,32 @@ Clock = Callable[[], float]
 class AuthConfig:
     """Zenoh user/password authentication.
 
-    A connecting side sets ``user`` and ``password``; a listening side (router or peer that
-    accepts) sets ``dictionary_file``, a text file of ``user:password`` lines. All empty: off.
+    A connecting side sets ``user`` and ``password`` (or ``password_file``, a file whose first
+    line is the password, read when the session opens: secrets stay out of flight configs); a
+    listening side (router or peer that accepts) sets ``dictionary_file``, a text file of
+    ``user:password`` lines. All empty: off.
     """
 
     user: str = ""
     password: str = ""
+    password_file: str = ""
     dictionary_file: str = ""
 
     def __post_init__(self) -> None:
-        if bool(self.user) != bool(self.password):
-            raise ValueError("auth: user and password must be given together")
+        if self.password and self.password_file:
+            raise ValueError("auth: give password or password_file, not both")
+        if bool(self.user) != bool(self.password or self.password_file):
+            raise ValueError("auth: user and password (or password_file) must be given together")
+
+    def resolved_password(self) -> str:
+        """The password, read from ``password_file`` when that is how it is given."""
+        if not self.password_file:
+            return self.password
+        try:
+            with open(self.password_file, encoding="utf-8") as fh:
+                return fh.readline().strip()
+        except OSError as exc:
+            raise ValueError(f"auth.password_file {self.password_file!r}: {exc}") from None
 
 
 @dataclass(frozen=True)
@@ -83,6 +98,9 @@ class ZenohConfig:
     auth: AuthConfig = field(default_factory=AuthConfig)
     tls: TlsConfig = field(default_factory=TlsConfig)
     keys: KeyConfig = field(default_factory=KeyConfig)
+    # A flight config refuses a session that can reach beyond loopback with no authentication
+    # (see :meth:`unauthenticated_reach`) unless this says it is meant.
+    allow_unauthenticated: bool = False
 
     def __post_init__(self) -> None:
         for ep in (*self.connect, *self.listen):
@@ -90,6 +108,28 @@ class ZenohConfig:
                 raise ValueError(f"endpoint {ep!r} must look like 'tcp/127.0.0.1:7447'")
         if self.mode == "client" and not self.connect and not self.multicast_scouting:
             raise ValueError("a client needs connect endpoints or multicast scouting")
+
+
+_LOOPBACK_HOSTS = ("127.", "localhost", "[::1]")
+
+
+def unauthenticated_reach(cfg: ZenohConfig) -> str | None:
+    """Why ``cfg`` would talk to others beyond this machine with nobody authenticated, or None.
+
+    Authenticated means a user/password login or a TLS certificate (mutual TLS). Beyond this
+    machine: multicast scouting, or any endpoint whose host is not loopback (a peer with no
+    explicit listener listens on every interface)."""
+    if cfg.auth.user or cfg.auth.dictionary_file or cfg.tls.certificate:
+        return None
+    if cfg.multicast_scouting:
+        return "multicast scouting is on"
+    if cfg.mode != "client" and not cfg.listen:
+        return f"a {cfg.mode} with no listen endpoints listens on every interface"
+    for ep in (*cfg.connect, *cfg.listen):
+        host = ep.split("/", 1)[1]
+        if not host.startswith(_LOOPBACK_HOSTS):
+            return f"endpoint {ep!r} is not on loopback"
+    return None
 
 
 def zenoh_config(cfg: ZenohConfig) -> zenoh.Config:
@@ -108,7 +148,7 @@ def zenoh_config(cfg: ZenohConfig) -> zenoh.Config:
     if a.user or a.dictionary_file:
         usrpwd: dict[str, str] = {}
         if a.user:
-            usrpwd |= {"user": a.user, "password": a.password}
+            usrpwd |= {"user": a.user, "password": a.resolved_password()}
         if a.dictionary_file:
             usrpwd["dictionary_file"] = a.dictionary_file
         z.insert_json5("transport/auth/usrpwd", json.dumps(usrpwd))
