@@ -9,7 +9,7 @@ import sys
 
 
 def register(subparsers) -> None:
-    from aaal_flight.harness.faults import FAULTS
+    from aaal_flight.harness.faults.catalogue import FAULTS
     names = [f.name for f in FAULTS]
     p = subparsers.add_parser(
         "faults", help="inject each fault in q = 0 and q = 1 of a dry run and check the reaction",
@@ -32,13 +32,8 @@ def register(subparsers) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from aaal_flight.harness.faults import (
-        CI_ROWS,
-        FAULTS,
-        FAULTS_BY_NAME,
-        MatrixOptions,
-        run_matrix,
-    )
+    from aaal_flight.harness.faults.catalogue import CI_ROWS, FAULTS, FAULTS_BY_NAME
+    from aaal_flight.harness.faults.runner import MatrixOptions, run_matrix
     faults = ([FAULTS_BY_NAME[n] for n in args.only] if args.only else list(FAULTS))
     qs = [args.q] if args.q is not None else [0, 1]
     rows = [(f, q) for f in faults for q in qs if q in f.qs]

@@ -8,7 +8,8 @@ import numpy as np
 import pytest
 
 from aaal_flight.core.types import TargetMeasurement
-from aaal_flight.harness.faults import FAULTS, FAULTS_BY_NAME, SOURCE_FAULTS, FaultySource
+from aaal_flight.harness.faults.catalogue import FAULTS, FAULTS_BY_NAME, SOURCE_FAULTS
+from aaal_flight.harness.faults.injectors import FaultySource
 
 
 class FakeClock:

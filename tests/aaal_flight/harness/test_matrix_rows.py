@@ -5,7 +5,8 @@ from __future__ import annotations
 
 import pytest
 
-from aaal_flight.harness.faults import CI_ROWS, FAULTS_BY_NAME, MatrixOptions, run_row
+from aaal_flight.harness.faults.catalogue import CI_ROWS, FAULTS_BY_NAME
+from aaal_flight.harness.faults.runner import MatrixOptions, run_row
 
 
 @pytest.mark.slow

@@ -9,7 +9,9 @@ import time
 
 from pymavlink.dialects.v20 import common as mavlink
 
-from aaal_flight.harness.faults import CarrierDrag, MavlinkRelay, check_log, px4_mode_name
+from aaal_flight.harness.faults.injectors import CarrierDrag
+from aaal_flight.harness.faults.judge import check_log
+from aaal_flight.harness.faults.relay import MavlinkRelay, px4_mode_name
 
 LAND = (4 << 16) | (6 << 24)
 OFFBOARD = 6 << 16

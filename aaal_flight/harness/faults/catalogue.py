@@ -1,0 +1,97 @@
+"""The fault matrix's rows: each fault, the action that must follow and its time bound.
+
+A row is one :class:`FaultSpec` flown in one logic state ``q``; its outcome is a
+:class:`RowResult`. Bounds: docs/faults.md ("The matrix").
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+from typing import Any
+
+
+@dataclass(frozen=True)
+class FaultSpec:
+    """One fault: where it goes in, what must follow and how soon (from the injection)."""
+
+    name: str
+    description: str
+    expected_action: str  # what the table says
+    accept: tuple[str, ...]  # observation labels that count as the expected action
+    bound_s: float  # the time the first accepted observation may take
+    end_states: tuple[str, ...] = ("disarmed_on_ground", "holding")
+    source: str = "mocap"
+    avoid: tuple[str, ...] = ()  # observation labels that must never appear
+    qs: tuple[int, ...] = (0, 1)  # the logic states the flight passes through
+
+
+FAULTS: tuple[FaultSpec, ...] = (
+    FaultSpec("mocap_off", "mocap stream stops (no more carrier poses)",
+              "LAND (POSE_LOST after pose_abort_s = 0.5 s)", ("app:POSE_LOST",), 0.65),
+    FaultSpec("mocap_stuck", "mocap repeats its last sample (same capture time)",
+              "LAND (POSE_LOST: the capture time does not advance)", ("app:POSE_LOST",), 0.65),
+    FaultSpec("mocap_garbage", "mocap poses jump by metres (a swapped/mislabelled body)",
+              "HOLD or LAND (no landing on a garbage pose)",
+              ("app:HOLD", "app:LAND"), 1.0, avoid=("app:landed",)),
+    FaultSpec("mocap_delayed", "every pose delivered 0.2 s late (true capture time kept)",
+              "LIMIT (POSE_COAST: coast on the estimator), no abort", ("app:POSE_COAST",), 0.25,
+              end_states=("disarmed_on_ground", "holding")),
+    FaultSpec("mocap_intermittent", "mocap drops out 0.25 s in every 0.5 s",
+              "LIMIT (POSE_COAST) in each gap, no POSE_LOST abort (gaps < pose_abort_s)",
+              ("app:POSE_COAST",), 0.4, avoid=("app:POSE_LOST",)),
+    FaultSpec("marker_lost", "camera frames go on, the marker is never detected",
+              "HOLD (MARKER_LOST after 0.3 s) then LAND (POSE_LOST)",
+              ("app:MARKER_LOST",), 0.35, source="camera",
+              # the camera flight approaches at once (the pad is under the follower when
+              # offboard starts): it has no q = 0 phase to inject in
+              qs=(1,)),
+    FaultSpec("nan_pose", "the pose source delivers NaN positions (fresh times)",
+              "HOLD or LAND; NaN never reaches PX4", ("app:HOLD", "app:LAND"), 0.65),
+    FaultSpec("link_loss", "MAVLink relay drops every packet both ways",
+              "PX4 LAND (COM_OF_LOSS_T = 0.5 s → COM_OBL_RC_ACT = land)", ("px4:LAND",), 0.75),
+    FaultSpec("offboard_refused", "q=0: setpoints never reach PX4, OFFBOARD refused; q=1: a GCS "
+              "switches PX4 to HOLD and setpoints are dropped",
+              "app ends the flight; q=0: the shutdown lands, q=1: PX4 keeps the GCS's Hold",
+              ("app:ended",), 3.0),
+    FaultSpec("loop_frozen", "the app's event loop blocked for 2 s",
+              "PX4 HOLD from the watchdog thread (loop_freeze_s = 0.25 s)", ("px4:HOLD",), 0.4),
+    FaultSpec("sigkill", "the app process killed with SIGKILL",
+              "PX4 LAND (COM_OF_LOSS_T = 0.5 s: nothing streams)", ("px4:LAND",), 0.75),
+    FaultSpec("fence_push", "the carrier flies off east at 1.5 m/s toward a fence 0.8 m east "
+              "of the start, dragging the follower", "HOLD (FENCE_PREDICTED) before any breach",
+              ("app:HOLD",), 2.0,
+              avoid=("app:FENCE_BREACH",)),
+    FaultSpec("broker_down", "the MQTT broker (ground link) killed with SIGKILL",
+              "WARN (GROUND_LINK_LOST); the landing goes on", ("app:GROUND_LINK_LOST",), 3.0),
+)
+FAULTS_BY_NAME = {f.name: f for f in FAULTS}
+# The CI subset (tests/aaal_flight/harness/test_matrix_rows.py, ``aaal faults --ci``): one row per
+# mechanism — pose source, MAVLink relay, frozen loop, killed process — ~25 s each.
+CI_ROWS: tuple[tuple[str, int], ...] = (("mocap_off", 1), ("nan_pose", 0), ("link_loss", 1),
+                                        ("loop_frozen", 1), ("sigkill", 0))
+SOURCE_FAULTS = {"mocap_off": "off", "mocap_stuck": "stuck", "mocap_garbage": "garbage",
+                 "mocap_delayed": "delayed", "mocap_intermittent": "intermittent",
+                 "marker_lost": "marker_lost", "nan_pose": "nan"}
+
+
+@dataclass
+class RowResult:
+    fault: str
+    q: int
+    expected_action: str
+    time_bound_s: float
+    observed_action: str = ""
+    reaction_time_s: float | None = None
+    end_state: str = ""
+    log_complete: bool = False
+    passed: bool = False
+    problems: list[str] = field(default_factory=list)
+    observations: list[tuple[float, str]] = field(default_factory=list)
+    log_dir: str = ""
+    wall_s: float = 0.0
+    retried_after: list[str] = field(default_factory=list)  # a first attempt never injected
+
+    def as_dict(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)
+

@@ -1,0 +1,141 @@
+"""The injectors that live in the app's process or on a relay: a faulty pose source and a
+carrier dragged off its trajectory."""
+
+from __future__ import annotations
+
+import time
+from collections import deque
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+from pymavlink.dialects.v20 import common as mavlink
+
+from aaal_flight.core.types import TargetMeasurement
+from mocap.streams.ingest import PlausibilityCheck, PlausibilityConfig
+from mocap.streams.schema import PoseMessage
+
+
+class FaultySource:
+    """A ``PoseSource`` in front of the real one that turns into a fault when activated."""
+
+    MODES = ("off", "stuck", "garbage", "delayed", "intermittent", "nan", "marker_lost")
+
+    def __init__(self, inner, mode: str, clock: Callable[[], float] = time.monotonic,
+                 delay_s: float = 0.2, gap_s: float = 0.25, period_s: float = 0.5,
+                 garbage_m: float = 2.0, seed: int = 0,
+                 plausibility: PlausibilityConfig | None = None) -> None:
+        if mode not in self.MODES:
+            raise ValueError(f"FaultySource mode {mode!r}, expected one of {self.MODES}")
+        self.inner = inner
+        self.mode = mode
+        self.clock = clock
+        self.delay_s, self.gap_s, self.period_s, self.garbage_m = delay_s, gap_s, period_s, \
+            garbage_m
+        self._rng = np.random.default_rng(seed)
+        self.t_active: float | None = None
+        self._frozen: dict[str, Any] = {}
+        self._last: TargetMeasurement | None = None
+        self._delayed: deque[TargetMeasurement] = deque()
+        self._t_released: float | None = None
+        self.emitted = 0
+        self.rejected = 0
+        self._check = PlausibilityCheck(plausibility) if plausibility is not None else None
+        self._accepted: PoseMessage | None = None
+
+    def activate(self, t_s: float) -> None:
+        self.t_active = t_s
+        self._frozen = dict(self.inner.status())
+        if self._last is not None:
+            self._accepted = PoseMessage(body="pad", t_capture_s=self._last.t_meas_s,
+                                         p_enu_m=tuple(self._last.p_enu_m),
+                                         q_wxyz=(1.0, 0.0, 0.0, 0.0))
+
+    async def start(self) -> None:
+        await self.inner.start()
+
+    async def stop(self) -> None:
+        await self.inner.stop()
+
+    def drain(self) -> list[TargetMeasurement]:
+        got = self.inner.drain()
+        if self.t_active is None:
+            if got:
+                self._last = got[-1]
+            return got
+        now = self.clock()
+        m = self.mode
+        out: list[TargetMeasurement] = []
+        if m in ("off", "marker_lost"):
+            out = []
+        elif m == "stuck":
+            if got and self._last is not None:
+                out = [self._last for _ in got]  # the same sample again, same capture time
+        elif m == "garbage":
+            # garbage on the wire meets the mocap source's real plausibility check first
+            for g in got:
+                p = g.p_enu_m + self._rng.uniform(-self.garbage_m, self.garbage_m, 3)
+                msg = PoseMessage(body="pad", t_capture_s=g.t_meas_s, p_enu_m=tuple(p),
+                                  q_wxyz=(1.0, 0.0, 0.0, 0.0))
+                if self._check is None or self._check(self._accepted, msg) is None:
+                    self._accepted = msg
+                    out.append(TargetMeasurement(t_meas_s=g.t_meas_s, p_enu_m=p))
+                else:
+                    self.rejected += 1
+            if out:
+                self._t_released = out[-1].t_meas_s
+        elif m == "nan":
+            out = [TargetMeasurement(t_meas_s=g.t_meas_s, p_enu_m=np.full(3, np.nan))
+                   for g in got]
+        elif m == "delayed":
+            self._delayed.extend(got)
+            while self._delayed and now - self._delayed[0].t_meas_s >= self.delay_s:
+                out.append(self._delayed.popleft())
+            if out:
+                self._t_released = out[-1].t_meas_s
+        elif m == "intermittent":
+            phase = (now - self.t_active) % self.period_s
+            out = [] if phase < self.gap_s else got
+            if out:
+                self._t_released = out[-1].t_meas_s
+        self.emitted += len(out)
+        return out
+
+    def status(self) -> dict[str, float | int | bool | None]:
+        st = dict(self.inner.status())
+        if self.t_active is None:
+            return st
+        m = self.mode
+        if m in ("off", "stuck"):
+            st["t_pose_s"] = self._frozen.get("t_pose_s")
+        elif m == "marker_lost":
+            st["t_pose_s"] = self._frozen.get("t_pose_s")
+            st["t_marker_s"] = self._frozen.get("t_marker_s")
+        elif m in ("delayed", "intermittent", "garbage"):
+            st["t_pose_s"] = self._t_released if self._t_released is not None \
+                else self._frozen.get("t_pose_s")
+        st["fault"] = m
+        return st
+
+class CarrierDrag:
+    """Rewrites the carrier's position setpoints: an offset growing at ``speed_m_s`` along
+    ``direction`` from activation, so the carrier really flies off (its own controller)."""
+
+    def __init__(self, direction_enu: tuple[float, float] = (1.0, 0.0), speed_m_s: float = 1.0
+                 ) -> None:
+        self.direction = np.array(direction_enu) / np.hypot(*direction_enu)
+        self.speed = speed_m_s
+        self.t_active: float | None = None
+        self._mav = mavlink.MAVLink(None)
+
+    def __call__(self, m) -> bytes | None:
+        if self.t_active is None or m.get_type() != "SET_POSITION_TARGET_LOCAL_NED":
+            return None
+        d = self.speed * (time.monotonic() - self.t_active) * self.direction  # ENU
+        self._mav.srcSystem, self._mav.srcComponent = m.get_srcSystem(), m.get_srcComponent()
+        self._mav.seq = m.get_seq()
+        m.x += float(d[1])  # north
+        m.y += float(d[0])  # east
+        m.vx, m.vy = m.vx + self.speed * float(self.direction[1]), \
+            m.vy + self.speed * float(self.direction[0])
+        return m.pack(self._mav, force_mavlink1=False)

@@ -1,0 +1,120 @@
+"""A flown row judged: the first accepted action and its time from the injection, the
+vehicle's end state and the flight log's completeness."""
+
+from __future__ import annotations
+
+import contextlib
+import csv
+import json
+import math
+from pathlib import Path
+
+from pymavlink.dialects.v20 import common as mavlink
+
+from aaal_flight.harness.faults.catalogue import FaultSpec, RowResult
+from aaal_flight.harness.faults.relay import VehicleView
+
+
+def log_dir_of_row(row_dir: Path) -> str:
+    """The row's flight log: the newest log directory the app wrote under ``row_dir``."""
+    dirs = sorted(p for p in row_dir.iterdir() if p.is_dir() and (p / "events.jsonl").exists())
+    return str(dirs[-1]) if dirs else ""
+
+
+def _end_state(v: VehicleView) -> str:
+    if not v.armed and v.landed_state == mavlink.MAV_LANDED_STATE_ON_GROUND:
+        return "disarmed_on_ground"
+    if v.armed and v.mode == "HOLD" and v.landed_state == mavlink.MAV_LANDED_STATE_IN_AIR:
+        return "holding"
+    return f"{'armed' if v.armed else 'disarmed'} {v.mode} landed_state={v.landed_state}"
+
+
+def _app_observations(events: list[dict]) -> list[tuple[float, str]]:
+    out: list[tuple[float, str]] = []
+    for e in events:
+        t, kind = float(e.get("t_s", math.nan)), e.get("kind")
+        if kind == "supervisor":
+            out.append((t, f"app:{e.get('action')}"))
+            out += [(t, f"app:{a}") for a in e.get("activated", [])]
+        elif kind in ("error", "crash", "aborted_before_flight", "touchdown_timeout"):
+            out.append((t, "app:ended"))
+        elif kind == "landed":
+            out.append((t, "app:landed"))
+        elif kind == "offboard_lost":
+            out.append((t, "app:ended"))
+    return out
+
+
+def check_log(log_dir: str, killed: bool, t_kill_s: float | None = None) -> list[str]:
+    """Problems with a flight log: events/ticks unreadable, ticks not up to the end, no summary
+    (a SIGKILLed app: everything up to the kill, the last line possibly cut)."""
+    problems: list[str] = []
+    d = Path(log_dir)
+    if not log_dir or not (d / "events.jsonl").exists():
+        return ["no flight log"]
+    lines = (d / "events.jsonl").read_text().splitlines()
+    events = []
+    for i, line in enumerate(lines):
+        try:
+            events.append(json.loads(line))
+        except json.JSONDecodeError:
+            if not (killed and i == len(lines) - 1):
+                problems.append(f"events.jsonl line {i + 1} unreadable")
+    ticks: list[float] = []
+    with contextlib.suppress(FileNotFoundError), open(d / "ticks.csv", newline="") as f:
+        rows = list(csv.reader(f))
+        for i, r in enumerate(rows[1:]):
+            try:
+                ticks.append(float(r[0]))
+            except (ValueError, IndexError):
+                if not (killed and i == len(rows) - 2):
+                    problems.append(f"ticks.csv row {i + 2} unreadable")
+    kinds = [e.get("kind") for e in events]
+    if killed:
+        if t_kill_s is not None and ticks and t_kill_s - ticks[-1] > 0.1:
+            problems.append(f"last tick {t_kill_s - ticks[-1]:.3f} s before the kill")
+    else:
+        if not kinds or kinds[-1] != "summary":
+            problems.append("no summary event at the end")
+        t_last = max((float(e["t_s"]) for e in events if e.get("kind") not in ("summary",
+                      "shutdown_land")), default=None)
+        if ticks and t_last is not None and t_last - ticks[-1] > 0.1 and "offboard" in kinds:
+            problems.append(f"ticks end {t_last - ticks[-1]:.2f} s before the last event")
+    if "offboard" in kinds and not ticks:
+        problems.append("offboard started but no ticks logged")
+    return problems
+
+
+def judge(spec: FaultSpec, res: RowResult, view: VehicleView, t_inject: float | None,
+           child_result: dict, killed: bool) -> None:
+    from aaal_flight.log.writer import read_events
+    events = read_events(res.log_dir) if res.log_dir else []
+    obs = sorted(_app_observations(events) + view.changes)
+    res.end_state = _end_state(view)
+    if t_inject is None:
+        res.problems.append(f"q = {res.q} was never reached: fault not injected")
+        ended = [e.get("text", "") for e in events if e.get("kind") in ("crash", "error",
+                                                                        "aborted_before_flight")]
+        res.problems += [f"app: {t[:160]}" for t in ended]
+        res.observations = [(round(t, 3), o) for t, o in sorted(obs + view.acks)][-20:]
+        return
+    after = [(t - t_inject, o) for t, o in obs if t >= t_inject - 1e-3]
+    res.observations = [(round(dt, 3), o) for dt, o in after][:25]
+    hit = next(((dt, o) for dt, o in after if o in spec.accept), None)
+    if hit is None:
+        res.observed_action = ", ".join(sorted({o for _, o in after})) or "nothing"
+        res.problems.append(f"none of {spec.accept} observed")
+    else:
+        res.reaction_time_s = max(0.0, hit[0])
+        res.observed_action = hit[1]
+        if hit[0] > spec.bound_s:
+            res.problems.append(f"{hit[1]} after {hit[0]:.3f} s > bound {spec.bound_s:g} s")
+    for dt, o in after:
+        if o in spec.avoid:
+            res.problems.append(f"{o} at +{dt:.2f} s")
+    if res.end_state not in spec.end_states:
+        res.problems.append(f"vehicle ended {res.end_state}, expected one of {spec.end_states}")
+    log_problems = check_log(res.log_dir, killed, t_inject if killed else None)
+    res.log_complete = not log_problems
+    res.problems += log_problems
+    res.passed = not res.problems
