@@ -52,6 +52,17 @@ def _float(v: object) -> float:
         return math.nan
 
 
+def _ladder(age_s: float, warn_s: float, warn: Reason, abort_s: float, abort: Reason
+            ) -> tuple[Reason, ...]:
+    """One stream's watchdog: older than ``abort_s`` → ``abort``, else older than ``warn_s``
+    → ``warn`` (coast on the estimate, or hold), else nothing."""
+    if age_s > abort_s:
+        return (abort,)
+    if age_s > warn_s:
+        return (warn,)
+    return ()
+
+
 def _unit_quat(q: tuple[float, ...]) -> tuple[tuple[float, float, float, float] | None, float]:
     """(unit quaternion or None when not finite / zero, norm of the raw quaternion)."""
     w, x, y, z = q
@@ -177,24 +188,17 @@ class Supervisor:
         # marker watchdogs no longer abort; the app's touchdown timeout hands over to PX4 land.
         touchdown = _float(inp.logic_q) == 2.0
         age_pose = self._age(t, inp.t_pose_s)
-        if touchdown:
-            pass
-        elif age_pose > wd.pose_abort_s:
-            conds.add(Reason.POSE_LOST)
-        elif age_pose > wd.pose_coast_s:
-            conds.add(Reason.POSE_COAST)
         age_cam = self._age(t, inp.t_camera_s)
-        if wd.camera_required and not touchdown:
-            if age_cam > wd.camera_abort_s:
-                conds.add(Reason.CAMERA_LOST)
-            elif age_cam > wd.camera_coast_s:
-                conds.add(Reason.CAMERA_COAST)
         age_marker = self._age(t, inp.t_marker_s)
-        if wd.marker_required and not touchdown:
-            if age_marker > wd.marker_abort_s:
-                conds.add(Reason.MARKER_LOST_ABORT)
-            elif age_marker > wd.marker_lost_s:
-                conds.add(Reason.MARKER_LOST)
+        if not touchdown:
+            conds.update(_ladder(age_pose, wd.pose_coast_s, Reason.POSE_COAST,
+                                 wd.pose_abort_s, Reason.POSE_LOST))
+            if wd.camera_required:
+                conds.update(_ladder(age_cam, wd.camera_coast_s, Reason.CAMERA_COAST,
+                                     wd.camera_abort_s, Reason.CAMERA_LOST))
+            if wd.marker_required:
+                conds.update(_ladder(age_marker, wd.marker_lost_s, Reason.MARKER_LOST,
+                                     wd.marker_abort_s, Reason.MARKER_LOST_ABORT))
         age_tel = self._age(t, inp.t_telemetry_s)
         if age_tel > wd.telemetry_lost_s:
             conds.add(Reason.TELEMETRY_LOST)
@@ -203,10 +207,8 @@ class Supervisor:
         if not inp.ground_link_ok:
             conds.add(Reason.GROUND_LINK_LOST)
         age_cmd = self._age(t, inp.cmd_t_s)
-        if age_cmd > wd.command_frozen_s:
-            conds.add(Reason.LOOP_FROZEN)
-        elif age_cmd > wd.command_stale_s:
-            conds.add(Reason.COMMAND_STALE)
+        conds.update(_ladder(age_cmd, wd.command_stale_s, Reason.COMMAND_STALE,
+                             wd.command_frozen_s, Reason.LOOP_FROZEN))
 
         # 4. the command itself
         cq, cnorm = _unit_quat(_floats(inp.cmd_q_wxyz, 4))

@@ -53,7 +53,7 @@ from aaal_flight.edges.vehicle_link import (
 )
 from mocap.base.frames import enu_to_ned, yaw_enu_to_ned
 from mocap.base.tomlconf import bounds, positive
-from mocap.scene.trajectory import CarrierConfig, CarrierSample
+from mocap.scene.trajectory import CarrierConfig, CarrierSample, omega_max_rad_s
 from safety.config import FenceConfig
 from safety.geofence import check as fence_check
 from safety.geofence import inside_m
@@ -101,11 +101,6 @@ class CarrierFlightConfig:
 
 # ----------------------------------------------------------------------------- validation
 
-def omega_max_rad_s(radius_m: float, tilt_max_deg: float, g_m_s2: float = G_M_S2) -> float:
-    """Tilt-limited rate of a circle: ω²R = g·tan θ_max → ω_max = √(g·tan θ_max / R)."""
-    return math.sqrt(g_m_s2 * math.tan(math.radians(tilt_max_deg)) / radius_m)
-
-
 def tilt_needed_rad(a_enu_m_s2: np.ndarray) -> float:
     """Tilt of the thrust that produces acceleration ``a`` (thrust ∥ a + g e3)."""
     a = np.asarray(a_enu_m_s2, float)
@@ -151,7 +146,7 @@ def validate_trajectory(traj: CarrierConfig, cfg: CarrierFlightConfig,
     if problems:
         return problems  # the path cannot be sampled meaningfully
     if kind == "circle" and traj.radius_m > 0:
-        w_max = omega_max_rad_s(traj.radius_m, lim.tilt_max_deg)
+        w_max = omega_max_rad_s(traj.radius_m, lim.tilt_max_deg, G_M_S2)
         if traj.omega_rad_s > w_max:
             problems.append(
                 f"ω = {traj.omega_rad_s:g} rad/s exceeds the tilt-limited ω_max = "

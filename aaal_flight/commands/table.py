@@ -32,8 +32,9 @@ def run(args: argparse.Namespace) -> int:
 
     from aaal_flight.sim.scenario import scenario_from_table
     from aaal_flight.sim.sweep import default_jobs, progress_bar, sweep
-    from aaal_flight.sim.tables import TABLES, omega_phys_rad_s
+    from aaal_flight.sim.tables import TABLES
     from mocap.base.tomlconf import apply_overrides, read_toml
+    from mocap.scene.trajectory import omega_max_rad_s
 
     spec = TABLES[args.number]
     path = args.scenario or str(spec.scenario)
@@ -45,8 +46,8 @@ def run(args: argparse.Namespace) -> int:
         for row, target in zip(spec.rows, spec.targets_max_omega_rad_s, strict=True):
             table = apply_overrides(base, list(row.settings()))
             scn = scenario_from_table(table, source=path)  # refuse bad input before running
-            w_phys = omega_phys_rad_s(scn.follower.g_m_s2, scn.follower.tilt_max_deg,
-                                      scn.carrier.radius_m)
+            w_phys = omega_max_rad_s(scn.carrier.radius_m, scn.follower.tilt_max_deg,
+                                     scn.follower.g_m_s2)
             hi = args.hi if args.hi is not None else round(1.05 * w_phys, 2)
             print(f"{row.label}:", file=sys.stderr)
             error = None

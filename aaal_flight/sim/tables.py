@@ -9,7 +9,6 @@ the simulated vehicle on the scenario's circle, √(g·tan θ_max / R).
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -75,8 +74,3 @@ TABLES: dict[int, TableSpec] = {
                   TableRow("harmonic", "ahc", None, None, ACQUISITION, "acquisition")),
                  (0.5, 0.55, 0.75, 0.65, 2.2, 2.0, 2.2, 2.0, 2.2, 2.0)),
 }
-
-
-def omega_phys_rad_s(g_m_s2: float, tilt_max_deg: float, radius_m: float) -> float:
-    """Largest circle rate the vehicle can follow at all: g·tan θ_max = ω² R."""
-    return math.sqrt(g_m_s2 * math.tan(math.radians(tilt_max_deg)) / radius_m)

@@ -25,6 +25,12 @@ from mocap.base.tomlconf import bounds, positive
 CarrierKind = Literal["hover", "circle", "figure_eight", "line", "vertical"]
 
 
+def omega_max_rad_s(radius_m: float, tilt_max_deg: float, g_m_s2: float) -> float:
+    """Fastest rate at which a vehicle tilted at most ``tilt_max_deg`` flies a circle of
+    ``radius_m``: ω²R = g·tan θ_max, so ω_max = √(g·tan θ_max / R)."""
+    return math.sqrt(g_m_s2 * math.tan(math.radians(tilt_max_deg)) / radius_m)
+
+
 @dataclass(frozen=True)
 class CarrierConfig:
     """One carrier trajectory; only the fields of its ``kind`` matter."""

@@ -12,7 +12,6 @@ from aaal_flight.carrier.flight import (
     G_M_S2,
     CarrierFlightConfig,
     CarrierLimits,
-    omega_max_rad_s,
     validate_trajectory,
 )
 from aaal_flight.carrier.trajectory import (
@@ -23,7 +22,7 @@ from aaal_flight.carrier.trajectory import (
     transit,
 )
 from aaal_flight.cli import main
-from mocap.scene.trajectory import Carrier, CarrierConfig
+from mocap.scene.trajectory import Carrier, CarrierConfig, omega_max_rad_s
 
 CIRCLE = CarrierConfig(kind="circle", center_enu_m=(0.0, 0.0, 1.5), radius_m=1.0,
                        omega_rad_s=0.6, ramp_s=2.0)
@@ -43,7 +42,7 @@ def test_that_a_radius_not_above_zero_is_refused(radius):
 
 def test_that_omega_max_is_the_tilt_limited_rate_of_the_circle():
     # ω²R = g·tan θ at ω_max
-    w = omega_max_rad_s(1.5, 25.0)
+    w = omega_max_rad_s(1.5, 25.0, G_M_S2)
     assert w * w * 1.5 == pytest.approx(G_M_S2 * math.tan(math.radians(25.0)))
     lim = CarrierLimits(tilt_max_deg=25.0, speed_max_m_s=100.0)
     cfg = replace(CFG, limits=lim)

@@ -8,7 +8,7 @@ import pytest
 
 from aaal_flight.cli import main
 from aaal_flight.sim.sweep import Evaluator, Trial, sweep
-from aaal_flight.sim.tables import TABLES, omega_phys_rad_s
+from aaal_flight.sim.tables import TABLES
 
 QUICK = str(Path(__file__).resolve().parents[3] / "scenarios" / "quick.toml")
 
@@ -50,8 +50,7 @@ def test_that_nothing_landing_and_everything_landing_are_reported():
     assert sweep({}, "x", 0.2, 3.6, 0.05, evaluator=ThresholdEvaluator(9.0)).best_value == 3.6
 
 
-def test_that_omega_phys_is_the_tilt_limit_on_the_circle():
-    assert omega_phys_rad_s(9.81, 50.0, 1.0) == pytest.approx(3.42, abs=0.005)
+def test_that_the_tables_list_the_thesis_rows_first():
     assert [r.compensator for r in TABLES[1].rows] == ["po", "shc", "ahc"]
     thesis_rows = [r for r in TABLES[2].rows if r.thesis_max_omega_rad_s is not None]
     assert [(r.estimator, r.compensator) for r in thesis_rows] == [
