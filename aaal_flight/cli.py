@@ -24,6 +24,7 @@ COMMANDS: dict[str, str] = {
     "dry-run": "aaal_flight.commands.dry_run",
     "faults": "aaal_flight.commands.faults",
     "fly": "aaal_flight.commands.fly",
+    "grid": "aaal_flight.commands.grid",
     "ground": "aaal_flight.commands.ground",
     "pad": "aaal_flight.commands.pad",
     "report": "aaal_flight.commands.report",
