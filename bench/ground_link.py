@@ -39,11 +39,11 @@ from aaal_flight.ground.config import GroundLinkConfig  # noqa: E402
 from aaal_flight.ground.link import GroundLink  # noqa: E402
 from aaal_flight.ground.mosquitto import (  # noqa: E402
     broker_conf_text,
-    free_port,
     local_broker_user,
     start_broker,
     stop_broker,
 )
+from mocap.base.ports import free_tcp_port  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
 PHASES = ("baseline", "up", "killed", "restarted", "frozen", "thawed")
@@ -72,7 +72,7 @@ async def bench(phase_s: float, work_dir: Path) -> dict:
     shutil.copy(REPO / "config/mosquitto/test.passwd", work_dir / "passwd")
     shutil.copy(REPO / "config/mosquitto/test.acl", work_dir / "acl")
     (work_dir / "vehicle.pw").write_text("aaal-test-vehicle\n")
-    port = free_port()
+    port = free_tcp_port()
     conf = work_dir / "mosquitto.conf"
     conf.write_text(broker_conf_text(port=port, password_file=str(work_dir / "passwd"),
                                      acl_file=str(work_dir / "acl"),

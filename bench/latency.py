@@ -23,7 +23,6 @@ import asyncio
 import contextlib
 import json
 import math
-import socket
 import subprocess
 import sys
 import textwrap
@@ -36,6 +35,7 @@ from aaal_flight.core.controller import Controller
 from aaal_flight.edges.pose_sources import MocapSource, MocapSourceConfig
 from aaal_flight.edges.state_history import StateHistory
 from aaal_flight.edges.vehicle_link import VehicleLink, VehicleLinkConfig
+from mocap.base.ports import free_tcp_port
 from mocap.streams.zenoh_io import loopback_config
 from safety.config import SafetyConfig
 from safety.messages import SupervisorInput
@@ -60,17 +60,11 @@ PUBLISHER = textwrap.dedent("""
 """)
 
 
-def _free_tcp() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
 async def measure(rate_hz: float, seconds: float, pose_rate_hz: float) -> dict:
     stub = StubThread()
     stub.start()
     vehicle = stub.world.vehicles[0]
-    zport = _free_tcp()
+    zport = free_tcp_port()
     pub = subprocess.Popen([sys.executable, "-c", PUBLISHER, str(zport), str(pose_rate_hz),
                             str(seconds + 30)], stdout=subprocess.PIPE, text=True)
     try:

@@ -14,7 +14,6 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import socket
 import subprocess
 import sys
 import threading
@@ -25,15 +24,10 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import numpy as np  # noqa: E402
 
+from mocap.base.ports import free_tcp_port  # noqa: E402
 from mocap.streams.zenoh_io import PosePublisher, PoseSubscriber, loopback_config, open_session  # noqa: E402
 
 BODIES = ("follower", "carrier")
-
-
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
 
 
 def publish(port: int, rate_hz: float, seconds: float) -> int:
@@ -64,7 +58,7 @@ def publish(port: int, rate_hz: float, seconds: float) -> int:
 
 
 def run(rate_hz: float, seconds: float) -> dict:
-    port = _free_port()
+    port = free_tcp_port()
     session = open_session(loopback_config(listen_port=port))
     lat: list[float] = []
     lock = threading.Lock()

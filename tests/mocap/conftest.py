@@ -1,17 +1,9 @@
-"""Shared helpers for the mocap tests: free loopback ports, bounded waits."""
+"""Shared helpers for the mocap tests: bounded waits (free ports: mocap.base.ports)."""
 
 from __future__ import annotations
 
-import socket
 import time
 from collections.abc import Callable
-
-
-def free_port() -> int:
-    """A TCP port on 127.0.0.1 that was free a moment ago."""
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
 
 
 def wait_until(cond: Callable[[], bool], timeout_s: float = 5.0, step_s: float = 0.01,

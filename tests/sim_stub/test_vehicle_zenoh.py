@@ -9,6 +9,7 @@ import time
 import numpy as np
 import pytest
 
+from mocap.base.ports import free_tcp_port
 from mocap.streams.image import decode_image, image_key
 from mocap.streams.schema import decode
 from mocap.streams.zenoh_io import loopback_config, open_session
@@ -21,13 +22,6 @@ from sim_stub.world_streams import (
     ZenohStreams,
 )
 from tests.sim_stub.conftest import wait_for
-
-
-def _free_tcp_port() -> int:
-    import socket
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def _pose(t: float) -> TruePose:
@@ -62,7 +56,7 @@ def test_that_position_noise_has_the_configured_spread():
 
 
 async def test_that_true_poses_and_frames_arrive_on_zenoh():
-    port = _free_tcp_port()
+    port = free_tcp_port()
     pub_session = open_session(loopback_config(listen_port=port))
     sub_session = open_session(loopback_config(connect_ports=[port]))
     got: dict[str, list] = {"follower": [], "carrier": [], "pad": []}
@@ -107,7 +101,7 @@ async def test_that_true_poses_and_frames_arrive_on_zenoh():
 
 
 async def test_that_frames_are_published_their_latency_after_capture_and_keep_its_time():
-    port = _free_tcp_port()
+    port = free_tcp_port()
     pub_session = open_session(loopback_config(listen_port=port))
     sub_session = open_session(loopback_config(connect_ports=[port]))
     arrivals: list[tuple[float, float]] = []  # (capture time carried, receive time)

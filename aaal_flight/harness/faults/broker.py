@@ -5,6 +5,8 @@ from __future__ import annotations
 import shutil
 from pathlib import Path
 
+from mocap.base.ports import free_tcp_port
+
 SHIPPED_USERS = Path(__file__).resolve().parents[3] / "config" / "mosquitto"
 
 
@@ -12,13 +14,13 @@ class FaultBroker:
     """A real mosquitto with the shipped test users (config/mosquitto)."""
 
     def __init__(self, directory: Path) -> None:
-        from aaal_flight.ground.mosquitto import broker_conf_text, free_port, local_broker_user
+        from aaal_flight.ground.mosquitto import broker_conf_text, local_broker_user
         self.dir = directory
         self.dir.mkdir(parents=True, exist_ok=True)
         shutil.copy(SHIPPED_USERS / "test.passwd", self.dir / "passwd")
         shutil.copy(SHIPPED_USERS / "test.acl", self.dir / "acl")
         (self.dir / "vehicle.password").write_text("aaal-test-vehicle\n")
-        self.port = free_port()
+        self.port = free_tcp_port()
         self.conf = self.dir / "mosquitto.conf"
         self.conf.write_text(broker_conf_text(
             port=self.port, password_file=str(self.dir / "passwd"),

@@ -16,6 +16,7 @@ from aaal_flight.edges.external_vision import (
     odometry_from_pose,
 )
 from mocap.base.frames import quat_enu_flu_to_ned_frd, quat_from_yaw, quat_to_rotmat
+from mocap.base.ports import free_tcp_port
 from mocap.streams.schema import KeyConfig, PoseMessage
 from mocap.streams.tracker import PoseTracker
 from mocap.streams.zenoh_io import (
@@ -26,7 +27,7 @@ from mocap.streams.zenoh_io import (
     open_session,
 )
 from sim_stub.world import running_stub
-from tests.mocap.conftest import free_port, wait_until
+from tests.mocap.conftest import wait_until
 from tests.sim_stub.conftest import mavsdk_system, wait_for
 
 
@@ -87,7 +88,7 @@ def test_that_a_sample_stamped_after_the_local_clock_is_not_forwarded() -> None:
 def test_that_jumps_flips_and_future_stamps_never_reach_ekf2_over_zenoh() -> None:
     # The forwarder's subscriber is the app's (checked_subscriber); before, it had no checks
     # and a 7 m jump, a 180° yaw and a +30 s stamp were all forwarded.
-    port = free_port()
+    port = free_tcp_port()
     session = open_session(loopback_config(listen_port=port))
     sub = checked_subscriber(session, keys=KeyConfig(), bodies=["follower"])
     pub_s = open_session(loopback_config(connect_ports=[port]))
@@ -140,7 +141,7 @@ def _publish_circle(port: int, stop: threading.Event) -> None:
 
 @pytest.mark.slow
 async def test_that_the_stub_vehicle_receives_odometry_in_ned_frd_at_the_set_rate() -> None:
-    port = free_port()
+    port = free_tcp_port()
     session = open_session(loopback_config(listen_port=port))
     sub = PoseSubscriber(session)
     stop = threading.Event()

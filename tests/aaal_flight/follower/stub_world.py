@@ -2,24 +2,18 @@
 Zenoh, and a flight config pointing at it: for app tests that read the stub's state."""
 
 import contextlib
-import socket
 
 from aaal_flight.follower.config import load_flight_config
+from mocap.base.ports import free_tcp_port
 from mocap.streams.zenoh_io import loopback_config, open_session
 from sim_stub.world import running_stub
 from sim_stub.world_streams import PoseStreamConfig, ZenohStreams
 
 
-def _free_tcp() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
 @contextlib.asynccontextmanager
 async def in_process_world(*overrides: str):
     """Yields ``(FlightConfig, follower stub vehicle)``; ``overrides`` go to the config."""
-    zport = _free_tcp()
+    zport = free_tcp_port()
     async with running_stub(vehicles=2) as world:
         session = open_session(loopback_config(listen_port=zport))
         world.streams = ZenohStreams(session, ["follower", "carrier", "pad"],

@@ -14,11 +14,11 @@ from aaal_flight.ground.config import GroundLinkConfig
 from aaal_flight.ground.mosquitto import (
     broker_conf_text,
     find_mosquitto,
-    free_port,
     local_broker_user,
     start_broker,
     stop_broker,
 )
+from mocap.base.ports import free_tcp_port
 
 REPO = Path(__file__).resolve().parents[3]
 SHIPPED = REPO / "config" / "mosquitto"
@@ -66,7 +66,7 @@ def broker(tmp_path: Path) -> Iterator[Broker]:
         pytest.fail("mosquitto is not installed (apt-get install -y mosquitto)")
     shutil.copy(SHIPPED / "test.passwd", tmp_path / "passwd")
     shutil.copy(SHIPPED / "test.acl", tmp_path / "acl")
-    b = Broker(tmp_path, free_port())
+    b = Broker(tmp_path, free_tcp_port())
     b.conf.write_text(broker_conf_text(port=b.port, password_file=str(tmp_path / "passwd"),
                                        acl_file=str(tmp_path / "acl"),
                                        run_as_user=local_broker_user()))

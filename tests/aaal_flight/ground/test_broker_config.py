@@ -19,13 +19,13 @@ from aaal_flight.ground.mosquitto import (
     TlsFiles,
     broker_conf_text,
     check_password,
-    free_port,
     hash_password,
     local_broker_user,
     start_broker,
     stop_broker,
     write_broker_config,
 )
+from mocap.base.ports import free_tcp_port
 
 from .conftest import PASSWORDS, REPO, SHIPPED
 from .test_link_broker import running, until
@@ -65,7 +65,7 @@ def test_that_the_script_has_help_and_writes_fresh_working_credentials(tmp_path:
     help_out = subprocess.run([sys.executable, str(SCRIPT), "--help"], capture_output=True,
                               text=True, check=True).stdout
     assert "--out" in help_out and "--tls-ca" in help_out
-    port = free_port()
+    port = free_tcp_port()
     out = tmp_path / "arena"
     res = subprocess.run([sys.executable, str(SCRIPT), "--out", str(out), "--port", str(port),
                           "--bind", "127.0.0.1", "--json"], capture_output=True, text=True,
@@ -107,14 +107,14 @@ def _make_certs(d: Path) -> TlsFiles:
     ssl("x509", "-req", "-in", "server.csr", "-CA", "ca.crt", "-CAkey", "ca.key",
         "-CAcreateserial", "-out", "server.crt", "-days", "2", "-extfile", "san.ext")
     return TlsFiles(str(d / "ca.crt"), str(d / "server.crt"), str(d / "server.key"),
-                    free_port())
+                    free_tcp_port())
 
 
 @pytest.mark.skipif(shutil.which("openssl") is None, reason="needs the openssl tool")
 async def test_that_the_link_works_over_tls_when_configured(tmp_path: Path) -> None:
     tls = _make_certs(tmp_path)
     acc = Accounts("operator", "op", "vehicle", "veh")
-    files = write_broker_config(tmp_path / "b", acc, port=free_port(), tls=tls,
+    files = write_broker_config(tmp_path / "b", acc, port=free_tcp_port(), tls=tls,
                                 run_as_user=local_broker_user())
     proc = start_broker(files.conf, port=tls.port, log_path=tmp_path / "log")
     try:

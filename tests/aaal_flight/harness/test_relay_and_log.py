@@ -12,6 +12,7 @@ from pymavlink.dialects.v20 import common as mavlink
 from aaal_flight.harness.faults.injectors import CarrierDrag
 from aaal_flight.harness.faults.judge import check_log
 from aaal_flight.harness.faults.relay import MavlinkRelay, px4_mode_name
+from mocap.base.ports import free_udp_port
 
 LAND = (4 << 16) | (6 << 24)
 OFFBOARD = 6 << 16
@@ -34,12 +35,6 @@ async def _recv(sock: socket.socket, timeout: float = 1.0) -> bytes | None:
     return None
 
 
-def _port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
 def test_that_px4_custom_modes_decode():
     assert px4_mode_name(LAND) == "LAND"
     assert px4_mode_name(OFFBOARD) == "OFFBOARD"
@@ -48,7 +43,7 @@ def test_that_px4_custom_modes_decode():
 
 async def test_that_the_relay_forwards_observes_and_drops():
     stub, app = _udp(), _udp()
-    relay_port = _port()
+    relay_port = free_udp_port()
     relay = MavlinkRelay(relay_port, app.getsockname()[1])
     await relay.start()
     mav = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)

@@ -14,6 +14,7 @@ import numpy as np
 import pytest
 
 from mocap.base.frames import quat_from_yaw
+from mocap.base.ports import free_tcp_port
 from mocap.base.tomlconf import ConfigError, build
 from mocap.bridges import natnet_wire as w
 from mocap.bridges.natnet import NatNetConfig, NatNetSession, frame_to_poses
@@ -23,7 +24,7 @@ from mocap.streams.schema import KeyConfig
 from mocap.streams.zenoh_io import PoseSubscriber, loopback_config, open_session
 from tests.mocap.bridges import natnet_build as nb
 from tests.mocap.bridges.natnet_sim import NatNetServerSim
-from tests.mocap.conftest import free_port, wait_until
+from tests.mocap.conftest import wait_until
 
 # A body in Motive's Y-up frame at x=1, y(up)=2, z=3, yawed +90° about y (up).
 _Q_YUP_YAW90_XYZW = (0.0, math.sin(math.pi / 4), 0.0, math.cos(math.pi / 4))
@@ -162,7 +163,7 @@ def _bridge_cmd(z_port: int, server_port: int, *extra: str) -> list[str]:
 
 
 def test_that_the_bridge_streams_from_a_natnet_server_over_udp_end_to_end() -> None:
-    z_port = free_port()
+    z_port = free_tcp_port()
     session = open_session(loopback_config(listen_port=z_port))
     sub = PoseSubscriber(session)
     statuses = []
@@ -208,7 +209,7 @@ def test_that_the_bridge_streams_from_a_natnet_server_over_udp_end_to_end() -> N
 
 
 def test_that_a_server_of_an_unsupported_version_stops_the_bridge() -> None:
-    z_port = free_port()
+    z_port = free_tcp_port()
     session = open_session(loopback_config(listen_port=z_port))
     with NatNetServerSim(version=(2, 10, 0, 0)) as sim:
         r = subprocess.run(_bridge_cmd(z_port, sim.port, "--idle-timeout-s", "5"),
@@ -219,7 +220,7 @@ def test_that_a_server_of_an_unsupported_version_stops_the_bridge() -> None:
 
 
 def test_that_a_passive_listener_takes_frames_on_its_port() -> None:
-    z_port, udp_port = free_port(), free_port()
+    z_port, udp_port = free_tcp_port(), free_tcp_port()
     session = open_session(loopback_config(listen_port=z_port))
     sub = PoseSubscriber(session)
     proc = subprocess.Popen(

@@ -11,10 +11,11 @@ from pathlib import Path
 
 import pytest
 
+from mocap.base.ports import free_tcp_port
 from mocap.bridges.replay import Recorder, play, read_recording, rebase
 from mocap.streams.schema import MocapDecodeError, PoseMessage, to_json
 from mocap.streams.zenoh_io import PosePublisher, PoseSubscriber, loopback_config, open_session
-from tests.mocap.conftest import free_port, wait_until
+from tests.mocap.conftest import wait_until
 
 
 def _m(t: float, x: float, body: str = "f") -> PoseMessage:
@@ -48,7 +49,7 @@ def test_that_a_bad_recording_line_is_reported_with_its_number() -> None:
 
 
 def test_that_a_recorded_live_stream_replays_onto_zenoh(tmp_path: Path) -> None:
-    port = free_port()
+    port = free_tcp_port()
     a = open_session(loopback_config(listen_port=port))
     b = open_session(loopback_config(connect_ports=[port]))
     try:

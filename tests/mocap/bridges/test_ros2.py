@@ -6,6 +6,7 @@ import time
 
 import pytest
 
+from mocap.base.ports import free_tcp_port
 from mocap.bridges.ros2 import (
     CdrDecodeError,
     PoseStamped,
@@ -14,7 +15,7 @@ from mocap.bridges.ros2 import (
     encode_pose_stamped,
 )
 from mocap.streams.zenoh_io import PosePublisher, PoseSubscriber, loopback_config, open_session
-from tests.mocap.conftest import free_port, wait_until
+from tests.mocap.conftest import wait_until
 
 # stamp 1.5 s, frame_id "world", position (1, 2, 3), orientation x=0 y=0 z=1 w=0.
 # Offsets count from the end of the encapsulation header: the string ends at 18, so 6 bytes
@@ -66,7 +67,7 @@ def test_that_malformed_cdr_raises_a_decode_error(data: bytes, words: str) -> No
 
 
 def test_that_a_ros2_pose_stream_on_zenoh_is_relayed_onto_our_key() -> None:
-    port = free_port()
+    port = free_tcp_port()
     a = open_session(loopback_config(listen_port=port))
     b = open_session(loopback_config(connect_ports=[port]))
     try:

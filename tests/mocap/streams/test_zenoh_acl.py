@@ -13,6 +13,7 @@ import pytest
 import zenoh
 
 from aaal_flight.follower.config import load_flight_config
+from mocap.base.ports import free_tcp_port
 from mocap.base.tomlconf import ConfigError
 from mocap.streams.zenoh_acl import RouterAccounts, router_config
 from mocap.streams.zenoh_io import (
@@ -23,7 +24,7 @@ from mocap.streams.zenoh_io import (
     open_session,
     unauthenticated_reach,
 )
-from tests.mocap.conftest import free_port, wait_until
+from tests.mocap.conftest import wait_until
 
 SCRIPT = Path(__file__).resolve().parents[3] / "scripts" / "make_zenoh_router_config.py"
 
@@ -31,7 +32,7 @@ SCRIPT = Path(__file__).resolve().parents[3] / "scripts" / "make_zenoh_router_co
 @pytest.fixture
 def router(tmp_path: Path):
     """A router session on the generated config; yields (port, the script's report)."""
-    port = free_port()
+    port = free_tcp_port()
     out = subprocess.run([sys.executable, str(SCRIPT), "--out", str(tmp_path / "z"),
                           "--listen", f"tcp/127.0.0.1:{port}", "--vehicle", "follower1",
                           "--json"], check=True, capture_output=True, text=True, timeout=60)
@@ -131,4 +132,4 @@ def test_that_a_flight_config_refuses_an_unauthenticated_arena_router() -> None:
 
 def test_that_a_missing_password_file_is_an_error_naming_it(tmp_path: Path) -> None:
     with pytest.raises(ValueError, match="password_file"):
-        _client(free_port(), "u", str(tmp_path / "absent"))
+        _client(free_tcp_port(), "u", str(tmp_path / "absent"))

@@ -8,6 +8,7 @@ from pathlib import Path
 
 import pytest
 
+from mocap.base.ports import free_tcp_port
 from mocap.base.tomlconf import ConfigError, build
 from mocap.streams.schema import KeyConfig
 from mocap.streams.zenoh_io import (
@@ -19,7 +20,7 @@ from mocap.streams.zenoh_io import (
     open_session,
     zenoh_config,
 )
-from tests.mocap.conftest import free_port, wait_until
+from tests.mocap.conftest import wait_until
 
 Q_YAW90 = (2**-0.5, 0.0, 0.0, 2**-0.5)
 
@@ -27,7 +28,7 @@ Q_YAW90 = (2**-0.5, 0.0, 0.0, 2**-0.5)
 @pytest.fixture
 def pair():
     """A listening session (subscriber side) and a connected one (publisher side)."""
-    port = free_port()
+    port = free_tcp_port()
     a = open_session(loopback_config(listen_port=port))
     b = open_session(loopback_config(connect_ports=[port]))
     yield a, b
@@ -150,7 +151,7 @@ def test_that_the_key_prefix_is_configurable(pair) -> None:
 
 def test_that_user_password_auth_admits_the_right_password_and_refuses_a_wrong_one(
         tmp_path: Path) -> None:
-    port = free_port()
+    port = free_tcp_port()
     users = tmp_path / "users.txt"
     users.write_text("bridge:correct-horse\n")
     router = open_session(loopback_config(listen_port=port,

@@ -9,6 +9,7 @@ from pathlib import Path
 
 import pytest
 
+from mocap.base.ports import free_tcp_port
 from mocap.streams.zenoh_io import (
     PosePublisher,
     PoseSubscriber,
@@ -16,7 +17,7 @@ from mocap.streams.zenoh_io import (
     ZenohConfig,
     open_session,
 )
-from tests.mocap.conftest import free_port, wait_until
+from tests.mocap.conftest import wait_until
 
 pytestmark = pytest.mark.skipif(shutil.which("openssl") is None, reason="needs the openssl CLI")
 
@@ -58,7 +59,7 @@ def _tls(d: Path, who: str | None) -> TlsConfig:
 
 
 def test_that_mutual_tls_admits_a_certified_bridge_and_refuses_others(pki: Path) -> None:
-    ep = f"tls/localhost:{free_port()}"
+    ep = f"tls/localhost:{free_tcp_port()}"
     router = open_session(ZenohConfig(listen=(ep,), multicast_scouting=False,
                                       tls=_tls(pki, "router")))
     try:
