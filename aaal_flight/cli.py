@@ -20,6 +20,7 @@ from mocap.base.tomlconf import ConfigError
 COMMANDS: dict[str, str] = {
     "board": "aaal_flight.commands.board",
     "calibrate": "aaal_flight.commands.calibrate",
+    "camera-check": "aaal_flight.commands.camera_check",
     "carrier": "aaal_flight.commands.carrier",
     "dry-run": "aaal_flight.commands.dry_run",
     "faults": "aaal_flight.commands.faults",

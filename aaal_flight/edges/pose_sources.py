@@ -29,6 +29,14 @@ import numpy as np
 
 from aaal_flight.core.types import FollowerState, TargetMeasurement
 from aaal_flight.edges.state_history import StateHistory
+from aaal_flight.vision.capture import (
+    CaptureConfig,
+    CaptureError,
+    CaptureInfo,
+    FrameGrabber,
+    fit_camera_to_frame,
+    make_grabber,
+)
 from aaal_flight.vision.latest import LatestSlot
 from aaal_flight.vision.world import pad_position_world
 from mocap.base.frames import quat_to_rotmat
@@ -140,12 +148,13 @@ class MocapSource:
 @dataclass(frozen=True)
 class CameraSourceConfig:
     # "zenoh": frames from the stub world (or a camera bridge) on a Zenoh key;
-    # "device": an OpenCV capture (index such as "0", a file or a stream URL)
+    # "device": a camera on this computer, opened as [camera.capture] says
     frames: Literal["zenoh", "device"] = "zenoh"
-    device: str = "0"
+    capture: CaptureConfig = field(default_factory=CaptureConfig)
     zenoh: ZenohConfig = field(default_factory=ZenohConfig)
     camera_name: str = "follower"
-    calibration_file: str = ""  # OpenCV YAML; empty: the default camera model's intrinsics
+    # OpenCV or ROS camera_info YAML; empty: the default camera model's intrinsics
+    calibration_file: str = ""
     camera: CameraModel = field(default_factory=CameraModel)
     layout: PadLayout = field(default_factory=PadLayout)
     wait_first_frame_s: float = field(default=5.0, metadata=bounds(0.0, 60.0))
@@ -153,12 +162,6 @@ class CameraSourceConfig:
     # that follows it, so the attitude is interpolated there rather than held from up to one
     # attitude period before (docs/flight-app.md "Camera timing"); 0: use what has arrived.
     state_wait_s: float = field(default=0.03, metadata=bounds(0.0, 0.2))
-    # A capture device's delay from exposure to ``cap.read()`` returning, subtracted from the
-    # grab time (its frames carry no portable capture time). Measure it for your camera (a
-    # USB/UVC camera: tens of ms); the vehicle's telemetry is stamped at PX4's estimator time,
-    # so an unknown camera delay now shows whole as attitude error (Zenoh frames carry their
-    # own capture time and ignore this).
-    device_latency_s: float = field(default=0.0, metadata=bounds(0.0, 0.5))
 
 
 class CameraSource:
@@ -186,7 +189,11 @@ class CameraSource:
         self.skipped = 0
         self.no_state = 0
         self.state_held = 0  # detections placed with a held attitude (the wait ran out)
+        self.wrong_size = 0  # frames of another size than the calibration's: refused
         self._last_seq: int | None = None
+        self._grabber: FrameGrabber | None = None
+        self.capture_info: CaptureInfo | None = None
+        self.notes: list[str] = []  # what the start decided (scaled intrinsics …), for the log
 
     async def start(self) -> None:
         if self.cfg.frames == "zenoh":
@@ -223,25 +230,28 @@ class CameraSource:
         self._closers += [sub.undeclare, session.close]
 
     async def _start_device(self) -> None:
-        import cv2
-        dev: int | str = int(self.cfg.device) if self.cfg.device.isdigit() else self.cfg.device
-        cap = await asyncio.to_thread(cv2.VideoCapture, dev)
-        if not cap.isOpened():
-            raise PoseSourceError(f"camera: cannot open capture device {self.cfg.device!r}")
+        grabber = make_grabber(self.cfg.capture, self.clock)
+        try:
+            info = await asyncio.to_thread(grabber.open)
+            camera, note = fit_camera_to_frame(self.detector.camera, info.width_px,
+                                               info.height_px)
+        except CaptureError as exc:
+            grabber.close()
+            raise PoseSourceError(str(exc)) from None
+        if note is not None:
+            self.notes.append(note)
+            self.detector = type(self.detector)(camera=camera, layout=self.cfg.layout)
+        self._grabber, self.capture_info = grabber, info
         stop = threading.Event()
 
-        def grab() -> None:  # a thread: cap.read() blocks for a frame period
-            seq = 0
+        def grab() -> None:  # a thread: read() blocks for a frame period
             while not stop.is_set():
-                ok, img = cap.read()
-                # driver timestamps are not portable: the grab time, less the known delay
-                t = self.clock() - self.cfg.device_latency_s
-                if not ok:
+                frame = grabber.read()
+                if frame is None:
                     time.sleep(0.005)
                     continue
-                seq += 1
-                self._frames.put((t, seq, img))
-            cap.release()
+                self._frames.put((frame.t_capture_s, frame.seq, frame.image))
+            grabber.close()
 
         th = threading.Thread(target=grab, name="camera-grab", daemon=True)
         th.start()
@@ -265,6 +275,10 @@ class CameraSource:
                 await asyncio.sleep(0.002)
                 continue
             t_img, seq, image = frame
+            cam = self.detector.camera
+            if image.shape[:2] != (cam.height_px, cam.width_px):
+                self.wrong_size += 1  # not what the intrinsics are for: never detected
+                continue
             if self._last_seq is not None and seq > self._last_seq + 1:
                 self.skipped += seq - self._last_seq - 1
             self._last_seq = seq
@@ -308,4 +322,12 @@ class CameraSource:
                 "frames_detected": self.detected, "frames_skipped": self.skipped,
                 "frames_malformed": self.frames_malformed,
                 "frames_dropped": self._frames.dropped, "frames_state_held": self.state_held,
-                "history_rejected": self.history.rejected}
+                "history_rejected": self.history.rejected, "frames_wrong_size": self.wrong_size,
+                **self._capture_counters()}
+
+    def _capture_counters(self) -> dict[str, int]:
+        if self._grabber is None:
+            return {}
+        c = self._grabber.counters
+        return {"capture_read_failures": c.read_failures, "capture_dropped": c.dropped,
+                "capture_late": c.late, "capture_stamps_refused": c.stamps_refused}

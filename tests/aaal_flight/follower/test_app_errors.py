@@ -50,8 +50,8 @@ def test_that_a_missing_calibration_file_is_refused_at_start(tmp_path):
 
 
 @pytest.mark.parametrize("overrides, message", [
-    (["source=camera", "camera.frames=device", "camera.device=/dev/video-none"],
-     "camera: cannot open capture device '/dev/video-none'"),
+    (["source=camera", "camera.frames=device", "camera.capture.device=/dev/video-none"],
+     "camera: cannot open v4l2 device '/dev/video-none'"),
     (["source=mocap", "mocap.wait_publisher_s=1.0", "mocap.zenoh.connect=[]",
       "mocap.zenoh.listen=[\"tcp/127.0.0.1:0\"]"],
      "mocap: no pose of 'pad' on aaal/mocap/pad/pose within 1 s"),
