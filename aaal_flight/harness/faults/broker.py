@@ -5,9 +5,10 @@ from __future__ import annotations
 import shutil
 from pathlib import Path
 
+from aaal_flight.resources import shipped_dir
 from mocap.base.ports import free_tcp_port
 
-SHIPPED_USERS = Path(__file__).resolve().parents[3] / "config" / "mosquitto"
+SHIPPED_USERS = shipped_dir("mosquitto")
 
 
 class FaultBroker:

@@ -28,7 +28,8 @@ from aaal_flight.harness.faults.judge import judge, log_dir_of_row
 from aaal_flight.harness.faults.relay import MavlinkRelay
 from mocap.base.ports import free_tcp_port, free_udp_port, free_udp_port_pair
 
-REPO = Path(__file__).resolve().parents[3]
+# where aaal_flight is imported from (a checkout or site-packages): the child runs that code
+PACKAGE_ROOT = Path(__file__).resolve().parents[3]
 SIGINT_GRACE_S = 30.0  # after the operator's SIGINT, the app must have ended
 HOLD_AT_REST_S = 2.0  # armed in Hold this long counts as at rest
 
@@ -135,7 +136,7 @@ class RowFlight:
         self.child = await asyncio.create_subprocess_exec(
             sys.executable, "-m", "aaal_flight.harness.faults", "child", json.dumps(args),
             stdin=asyncio.subprocess.PIPE, stdout=asyncio.subprocess.PIPE,
-            stderr=self.child_stderr, cwd=str(REPO))
+            stderr=self.child_stderr, cwd=str(PACKAGE_ROOT))
 
     def _inject_parent_side(self, t: float) -> None:
         """The faults that go in from here: relay, signal, broker, carrier drag."""
