@@ -26,6 +26,7 @@ import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
 from mocap.base.frames import ned_to_enu, quat_ned_frd_to_enu_flu, yaw_ned_to_enu
+from mocap.base.px4_modes import unpack_custom_mode
 from sim_stub.mavlink_telemetry import DEFAULT_RATES_HZ, MSG_NAMES, SENSOR_BITS, Px4Telemetry
 from sim_stub.params import ParamError, ParamStore, decode_value, encode_value
 from sim_stub.position_controller import PositionSetpoint
@@ -245,7 +246,7 @@ class MavlinkVehicle(Px4Telemetry, asyncio.DatagramProtocol):
         return CmdResult.UNSUPPORTED, f"command {cmd}"
 
     def _on_set_mode(self, msg, t: float, t_mono: float) -> None:
-        mode = mode_from_main_sub((msg.custom_mode >> 16) & 0xFF, (msg.custom_mode >> 24) & 0xFF)
+        mode = mode_from_main_sub(*unpack_custom_mode(msg.custom_mode))
         if mode is not None:
             self.sim.set_mode(t, mode)
         self._heartbeat_if_changed()

@@ -1,39 +1,25 @@
-"""PX4 flight modes and their MAVLink encoding (HEARTBEAT.custom_mode, DO_SET_MODE).
+"""The flight modes the stub flies and PX4's HEARTBEAT.base_mode for each.
 
-PX4 packs its mode into ``custom_mode`` as ``main_mode << 16 | sub_mode << 24`` (the
-``px4_custom_mode`` union: two reserved bytes, then main mode, then sub mode). MAVSDK decodes
-the heartbeat that way and sends ``DO_SET_MODE p1=base_mode (CUSTOM_MODE_ENABLED), p2=main,
-p3=sub`` to change it: ``offboard.start()`` is p2=6, ``hold()``/``offboard.stop()`` p2=4 p3=3.
+The encoding (``custom_mode``, main and sub modes, the MAV_MODE_FLAG bits) is shared with the
+app: :mod:`mocap.base.px4_modes`.
 """
 
 from __future__ import annotations
 
 import enum
 
-
-class MainMode(enum.IntEnum):
-    """PX4_CUSTOM_MAIN_MODE."""
-
-    MANUAL = 1
-    ALTCTL = 2
-    POSCTL = 3
-    AUTO = 4
-    ACRO = 5
-    OFFBOARD = 6
-    STABILIZED = 7
-
-
-class AutoSubMode(enum.IntEnum):
-    """PX4_CUSTOM_SUB_MODE_AUTO."""
-
-    READY = 1
-    TAKEOFF = 2
-    LOITER = 3
-    MISSION = 4
-    RTL = 5
-    LAND = 6
-    FOLLOW_TARGET = 8
-    PRECLAND = 9
+from mocap.base.px4_modes import (
+    MAV_MODE_FLAG_AUTO_ENABLED,
+    MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
+    MAV_MODE_FLAG_GUIDED_ENABLED,
+    MAV_MODE_FLAG_MANUAL_INPUT_ENABLED,
+    MAV_MODE_FLAG_SAFETY_ARMED,
+    MAV_MODE_FLAG_STABILIZE_ENABLED,
+    AutoSubMode,
+    MainMode,
+    pack_custom_mode,
+    unpack_custom_mode,
+)
 
 
 class FlightMode(enum.Enum):
@@ -56,23 +42,14 @@ class FlightMode(enum.Enum):
         return int(self.value[1])
 
 
-# MAV_MODE_FLAG bits used in HEARTBEAT.base_mode.
-MAV_MODE_FLAG_CUSTOM_MODE_ENABLED = 1
-MAV_MODE_FLAG_STABILIZE_ENABLED = 16
-MAV_MODE_FLAG_GUIDED_ENABLED = 8
-MAV_MODE_FLAG_AUTO_ENABLED = 4
-MAV_MODE_FLAG_MANUAL_INPUT_ENABLED = 64
-MAV_MODE_FLAG_SAFETY_ARMED = 128
-
-
 def encode_custom_mode(mode: FlightMode) -> int:
     """HEARTBEAT.custom_mode of ``mode`` (PX4's px4_custom_mode union)."""
-    return (mode.main << 16) | (mode.sub << 24)
+    return pack_custom_mode(mode.main, mode.sub)
 
 
 def decode_custom_mode(custom_mode: int) -> FlightMode | None:
     """Inverse of :func:`encode_custom_mode`; ``None`` for a mode the stub does not fly."""
-    return mode_from_main_sub((custom_mode >> 16) & 0xFF, (custom_mode >> 24) & 0xFF)
+    return mode_from_main_sub(*unpack_custom_mode(custom_mode))
 
 
 def mode_from_main_sub(main: int, sub: int) -> FlightMode | None:

@@ -42,10 +42,6 @@ from aaal_flight.carrier.trajectory import (
     transit,
 )
 from aaal_flight.edges.vehicle_link import (
-    MAV_CMD_DO_SET_MODE,
-    MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
-    MAV_RESULT_ACCEPTED,
-    PX4_MAIN_MODE_OFFBOARD,
     PX4Params,
     VehicleLink,
     VehicleLinkConfig,
@@ -425,11 +421,7 @@ async def _fly(link: VehicleLink, traj: CarrierConfig, cfg: CarrierFlightConfig,
         t_end = link.clock() + cfg.prestream_s
         while link.clock() < t_end:
             await loop.tick(p_hold, zero, zero)
-        result = await link._command_long(  # noqa: SLF001 - DO_SET_MODE as VehicleLink does
-            MAV_CMD_DO_SET_MODE, MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | 128,
-            PX4_MAIN_MODE_OFFBOARD)
-        if result != MAV_RESULT_ACCEPTED:
-            raise VehicleLinkError(f"vehicle refused OFFBOARD (MAV_RESULT {result})")
+        await link.request_offboard()
         t_mode = link.clock()
         while tel.flight_mode != "OFFBOARD":
             if link.clock() - t_mode > link.cfg.command_timeout_s:

@@ -37,14 +37,14 @@ from mavsdk.asyncio import ComponentType, Configuration, Mavsdk
 from aaal_flight.core.types import FollowerState
 from aaal_flight.edges.vehicle_clock import VehicleClock
 from mocap.base.frames import ned_to_enu, quat_enu_flu_to_ned_frd, quat_ned_frd_to_enu_flu
+from mocap.base.px4_modes import (
+    MAV_CMD_DO_SET_MODE,
+    MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
+    AutoSubMode,
+    MainMode,
+)
 from mocap.base.tomlconf import bounds, positive
 
-# MAVLink constants used here (common.xml)
-MAV_CMD_DO_SET_MODE = 176
-MAV_MODE_FLAG_CUSTOM_MODE_ENABLED = 1
-PX4_MAIN_MODE_OFFBOARD = 6
-PX4_MAIN_MODE_AUTO = 4
-PX4_SUB_MODE_AUTO_LOITER = 3
 # SET_ATTITUDE_TARGET type_mask: ignore body roll, pitch and yaw rates
 ATTITUDE_TARGET_IGNORE_RATES = 1 | 2 | 4
 MAV_RESULT_ACCEPTED = 0
@@ -388,7 +388,7 @@ class VehicleLink:
     async def hold(self) -> None:
         result = await self._command_long(MAV_CMD_DO_SET_MODE,
                                           MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | 128,
-                                          PX4_MAIN_MODE_AUTO, PX4_SUB_MODE_AUTO_LOITER)
+                                          MainMode.AUTO, AutoSubMode.LOITER)
         if result != MAV_RESULT_ACCEPTED:
             raise VehicleLinkError(f"vehicle refused hold (MAV_RESULT {result})")
 
@@ -400,7 +400,7 @@ class VehicleLink:
         fields = {"target_system": self._target_sys, "target_component": 1,
                   "command": MAV_CMD_DO_SET_MODE, "confirmation": 0,
                   "param1": float(MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | 128),
-                  "param2": float(PX4_MAIN_MODE_AUTO), "param3": float(PX4_SUB_MODE_AUTO_LOITER),
+                  "param2": float(MainMode.AUTO), "param3": float(AutoSubMode.LOITER),
                   "param4": 0.0, "param5": 0.0, "param6": 0.0, "param7": 0.0}
         msg = MavlinkMessage(message_name="COMMAND_LONG", target_system_id=self._target_sys,
                              target_component_id=1, fields_json=json.dumps(fields))
@@ -413,6 +413,16 @@ class VehicleLink:
     async def kill(self) -> None:
         await self._action("kill")
 
+    async def request_offboard(self) -> None:
+        """DO_SET_MODE OFFBOARD, raising :class:`VehicleLinkError` unless PX4 accepts it. PX4
+        accepts only while setpoints stream (attitude or position): the caller streams first,
+        and on until the heartbeat shows OFFBOARD (:meth:`start_offboard` does both)."""
+        result = await self._command_long(MAV_CMD_DO_SET_MODE,
+                                          MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | 128,
+                                          MainMode.OFFBOARD)
+        if result != MAV_RESULT_ACCEPTED:
+            raise VehicleLinkError(f"vehicle refused OFFBOARD (MAV_RESULT {result})")
+
     async def start_offboard(self, setpoint: Callable[[], tuple[np.ndarray, float]]) -> None:
         """Stream ``setpoint()`` (q ENU/FLU, thrust_norm) for the pre-stream time, then switch
         to OFFBOARD and wait until the heartbeat shows it."""
@@ -420,11 +430,7 @@ class VehicleLink:
         while self.clock() < t_end:
             self.send_attitude(*setpoint())
             await asyncio.sleep(0.02)
-        result = await self._command_long(MAV_CMD_DO_SET_MODE,
-                                          MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | 128,
-                                          PX4_MAIN_MODE_OFFBOARD)
-        if result != MAV_RESULT_ACCEPTED:
-            raise VehicleLinkError(f"vehicle refused OFFBOARD (MAV_RESULT {result})")
+        await self.request_offboard()
 
         async def keep_streaming_until_offboard():
             t0 = self.clock()

@@ -14,15 +14,14 @@ from typing import Any
 
 from pymavlink.dialects.v20 import common as mavlink
 
-# PX4 custom_mode = main << 16 | sub << 24 (px4_custom_mode.h)
-_PX4_MODES = {(6, 0): "OFFBOARD", (4, 3): "HOLD", (4, 6): "LAND", (4, 2): "TAKEOFF",
-              (4, 5): "RTL", (4, 4): "MISSION"}
-MAV_CMD_DO_SET_MODE = 176
-
-
-def px4_mode_name(custom_mode: int) -> str:
-    main, sub = (custom_mode >> 16) & 0xFF, (custom_mode >> 24) & 0xFF
-    return _PX4_MODES.get((main, sub), _PX4_MODES.get((main, 0), f"MODE({main},{sub})"))
+from mocap.base.px4_modes import (
+    MAV_CMD_DO_SET_MODE,
+    MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
+    MAV_MODE_FLAG_SAFETY_ARMED,
+    AutoSubMode,
+    MainMode,
+    mode_name,
+)
 
 
 class _Side(asyncio.DatagramProtocol):
@@ -145,7 +144,7 @@ class MavlinkRelay:
         for m in msgs:
             kind = m.get_type()
             if kind == "HEARTBEAT":
-                mode = px4_mode_name(m.custom_mode)
+                mode = mode_name(m.custom_mode)
                 armed = bool(m.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
                 if mode != v.mode:
                     v.changes.append((now, f"px4:{mode}"))
@@ -162,7 +161,9 @@ class MavlinkRelay:
 
     def send_mode_hold(self) -> None:
         """DO_SET_MODE AUTO_LOITER to the stub, as a second GCS (or an RC switch) would."""
-        msg = self._gcs.command_long_encode(1, 1, MAV_CMD_DO_SET_MODE, 0, 1 | 128, 4, 3,
-                                            0, 0, 0, 0)
+        msg = self._gcs.command_long_encode(
+            1, 1, MAV_CMD_DO_SET_MODE, 0,
+            MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | MAV_MODE_FLAG_SAFETY_ARMED, MainMode.AUTO,
+            AutoSubMode.LOITER, 0, 0, 0, 0)
         if self._stub_addr is not None:
             self._stub_side.transport.sendto(msg.pack(self._gcs), self._stub_addr)

@@ -11,7 +11,7 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from aaal_flight.harness.faults.injectors import CarrierDrag
 from aaal_flight.harness.faults.judge import check_log
-from aaal_flight.harness.faults.relay import MavlinkRelay, px4_mode_name
+from aaal_flight.harness.faults.relay import MavlinkRelay
 from mocap.base.ports import free_udp_port
 
 LAND = (4 << 16) | (6 << 24)
@@ -33,12 +33,6 @@ async def _recv(sock: socket.socket, timeout: float = 1.0) -> bytes | None:
         except BlockingIOError:
             await asyncio.sleep(0.005)
     return None
-
-
-def test_that_px4_custom_modes_decode():
-    assert px4_mode_name(LAND) == "LAND"
-    assert px4_mode_name(OFFBOARD) == "OFFBOARD"
-    assert px4_mode_name((4 << 16) | (3 << 24)) == "HOLD"
 
 
 async def test_that_the_relay_forwards_observes_and_drops():
