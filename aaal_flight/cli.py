@@ -27,6 +27,8 @@ COMMANDS: dict[str, str] = {
     "fly": "aaal_flight.commands.fly",
     "grid": "aaal_flight.commands.grid",
     "ground": "aaal_flight.commands.ground",
+    "mocap-bridge": "aaal_flight.commands.mocap_bridge",
+    "mocap-status": "aaal_flight.commands.mocap_status",
     "pad": "aaal_flight.commands.pad",
     "report": "aaal_flight.commands.report",
     "sim": "aaal_flight.commands.sim",

@@ -65,7 +65,8 @@ class GroundLinkConfig:
                                  "without '/', '+', '#' or spaces")
 
     def topic(self, leaf: str) -> str:
-        """The full topic of one of ``telemetry``, ``event``, ``cmd``, ``ack``, ``status``."""
+        """The full topic of one of ``telemetry``, ``event``, ``cmd``, ``ack``, ``status``,
+        ``mocap`` (bridge status, :mod:`aaal_flight.ground.mocap_uplink`)."""
         return f"{self.topic_prefix}/{self.vehicle_id}/{leaf}"
 
     def password(self) -> str | None:

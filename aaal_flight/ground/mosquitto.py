@@ -77,6 +77,7 @@ def acl_text(accounts: Accounts, topic_prefix: str = "aaal", vehicle_id: str = "
         f"topic read {base}/event",
         f"topic read {base}/ack",
         f"topic read {base}/status",
+        f"topic read {base}/mocap",
         "",
         f"user {accounts.vehicle_user}",
         f"topic read {base}/cmd",
@@ -84,6 +85,7 @@ def acl_text(accounts: Accounts, topic_prefix: str = "aaal", vehicle_id: str = "
         f"topic write {base}/event",
         f"topic write {base}/ack",
         f"topic readwrite {base}/status",
+        f"topic write {base}/mocap",
         "",
     ])
 
