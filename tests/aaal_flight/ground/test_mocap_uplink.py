@@ -9,10 +9,10 @@ import sys
 
 import aiomqtt
 
+from mocap.base.ports import free_tcp_port
 from mocap.bridges.status import StatusBook, StatusPublisher
 from mocap.streams.schema import KeyConfig
 from mocap.streams.zenoh_io import loopback_config, open_session
-from tests.mocap.conftest import free_port
 
 from .conftest import PASSWORDS, Broker
 
@@ -24,7 +24,7 @@ async def test_that_bridge_status_is_published_on_the_ground_link(broker: Broker
     ground.write_text(f'[ground]\nhost = "{link.host}"\nport = {link.port}\n'
                       f'vehicle_id = "test1"\nusername = "vehicle"\n'
                       f'password_file = "{link.password_file}"\n')
-    z_port = free_port()
+    z_port = free_tcp_port()
     session = open_session(loopback_config(listen_port=z_port))
     pub = StatusPublisher(session, "natnet", KeyConfig())
     book = StatusBook("natnet", "natnet")

@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 
 from mocap.base.frames import quat_from_yaw
-from mocap.base.ports import free_tcp_port
+from mocap.base.ports import free_tcp_port, free_udp_port
 from mocap.base.tomlconf import ConfigError, build
 from mocap.bridges import natnet_wire as w
 from mocap.bridges.natnet import NatNetConfig, NatNetSession, frame_to_poses
@@ -220,7 +220,7 @@ def test_that_a_server_of_an_unsupported_version_stops_the_bridge() -> None:
 
 
 def test_that_a_passive_listener_takes_frames_on_its_port() -> None:
-    z_port, udp_port = free_tcp_port(), free_tcp_port()
+    z_port, udp_port = free_tcp_port(), free_udp_port()
     session = open_session(loopback_config(listen_port=z_port))
     sub = PoseSubscriber(session)
     proc = subprocess.Popen(

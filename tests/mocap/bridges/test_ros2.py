@@ -146,7 +146,7 @@ def test_that_a_ros2_pose_stream_on_zenoh_is_relayed_onto_our_key() -> None:
 
 
 def test_that_aaal_mocap_bridge_ros2_relays_the_configured_topics(tmp_path) -> None:
-    port = free_port()
+    port = free_tcp_port()
     cfg = tmp_path / "ros2.toml"
     cfg.write_text('bridge_name = "arena_ros"\nstatus_period_s = 0.2\n[ros2]\n'
                    'topics = [["/mocap4r2/carrier/pose", "carrier"]]\n'

@@ -9,6 +9,7 @@ import time
 
 import pytest
 
+from mocap.base.ports import free_tcp_port
 from mocap.bridges.status import (
     StatusBook,
     StatusDecodeError,
@@ -20,7 +21,6 @@ from mocap.bridges.status import (
 )
 from mocap.streams.schema import KeyConfig
 from mocap.streams.zenoh_io import loopback_config, open_session
-from tests.mocap.conftest import free_port
 
 
 def _book() -> StatusBook:
@@ -59,7 +59,7 @@ def test_that_the_wire_form_round_trips_and_refuses_others() -> None:
 
 
 def test_that_aaal_mocap_status_shows_every_bridge_live(tmp_path) -> None:
-    port = free_port()
+    port = free_tcp_port()
     session = open_session(loopback_config(listen_port=port))
     pubs = [StatusPublisher(session, name, KeyConfig()) for name in ("natnet", "ros2")]
     bad = session.declare_publisher(status_key(KeyConfig(), "junk"))

@@ -9,12 +9,13 @@ import time
 
 import pytest
 
+from mocap.base.ports import free_tcp_port
 from mocap.base.tomlconf import ConfigError, build
 from mocap.bridges.status import StatusBook
 from mocap.bridges.vicon import ViconBridge, ViconBridgeConfig, ViconConfig, run_vicon_bridge
 from mocap.streams.schema import PoseMessage
 from mocap.streams.zenoh_io import PoseSubscriber, loopback_config, open_session
-from tests.mocap.conftest import free_port, wait_until
+from tests.mocap.conftest import wait_until
 
 
 class Result:
@@ -113,7 +114,7 @@ def test_that_the_other_quaternion_order_and_bad_poses_are_handled() -> None:
 
 
 def test_that_the_vicon_bridge_publishes_on_zenoh() -> None:
-    port = free_port()
+    port = free_tcp_port()
     session = open_session(loopback_config(listen_port=port))
     sub = PoseSubscriber(session)
     fake = FakeVicon(period_s=0.01)
