@@ -34,9 +34,9 @@ def braking_distance_m(cfg: FenceConfig, speed_m_s: float,
     Without ``k_v_per_s``: a constant deceleration ``brake_accel_m_s2``, |v|²/(2a). With it,
     the brake the supervisor really flies (``safety.fallback.brake``: a = −k_v·v, here capped
     at ``brake_accel_m_s2``): constant deceleration down to v₁ = a/k_v, then the exponential
-    tail v₁/k_v. Below v₁ that is |v|/k_v — several times |v|²/(2a) at walking speeds, which is
-    why a predicted-breach hold that assumed |v|²/(2a) cleared near the fence and was then
-    overrun into a breach (found by ``aaal faults``, fence_push at q = 1).
+    tail v₁/k_v. Below v₁ that is |v|/k_v — several times |v|²/(2a) at walking speeds, so a
+    predicted-breach hold that assumed |v|²/(2a) would clear near the fence and the follower
+    then overrun it into a breach.
     """
     a = cfg.brake_accel_m_s2
     if k_v_per_s is None:

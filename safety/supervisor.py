@@ -175,9 +175,9 @@ class Supervisor:
                 conds.add(Reason.FENCE_PREDICTED)
             elif self._fence_hold and self._release_would_breach(inp, px, py, pz, vx, vy, vz):
                 # Holding short of the fence: released now, the controller's command (still
-                # chasing a carrier beyond the fence) would carry the follower through it. The
-                # hold stays until the command itself is safe (found by aaal faults:
-                # fence_push at q = 1 cleared at rest and was overrun 1.5 mm into a breach).
+                # chasing a carrier beyond the fence) would carry the follower through it, so
+                # the hold stays until the command itself is safe, not only until the
+                # follower is at rest.
                 conds.add(Reason.FENCE_PREDICTED)
             if attitude.tilt_of(*qf) > self._fail_tilt:
                 conds.add(Reason.ATTITUDE_FAILURE)

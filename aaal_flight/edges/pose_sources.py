@@ -2,11 +2,11 @@
 
 * :class:`MocapSource` (cooperative arena): the carrier's rigid body over Zenoh in the ``mocap/``
   schema, in the mocap (arena) frame, which is PX4's local frame when PX4 fuses the follower's
-  own mocap pose (EKF2 external vision, ``aaal_flight.edges.external_vision``). A relative form
-  (carrier minus follower mocap pose, added to PX4's follower position at the capture time) was
-  tried and removed: any mismatch between the PX4 telemetry and mocap time bases enters the
-  carrier estimate as ``v_f · δt`` — feedback of the follower's own motion — and drove the stub
-  dry run into a limit cycle; the absolute form landed at once.
+  own mocap pose (EKF2 external vision, ``aaal_flight.edges.external_vision``). The carrier's
+  pose is used as it is (absolute), not relative to the follower's mocap pose and added to PX4's
+  follower position: in that relative form any mismatch between the PX4 telemetry and mocap
+  time bases enters the carrier estimate as ``v_f · δt``, feedback of the follower's own motion
+  (docs/design-notes.md, "Time").
 * :class:`CameraSource` (non-cooperative): frames from an OpenCV capture device/URL or from a
   Zenoh image key (the stub world), the ArUco pad detector of ``aaal_flight.vision``, and the
   follower's attitude *at the image time* to rotate the body-frame pad position into ENU.

@@ -66,7 +66,7 @@ TABLES: dict[int, TableSpec] = {
                  SCENARIO_DIR / "table2_camera.toml",
                  (TableRow("aise", "po", 0.5, None), TableRow("kf", "po", 0.55, None),
                   TableRow("kf", "shc", 0.75, None), TableRow("kf", "ahc", 0.65, None),
-                  # issue 10's delay-compensated estimators: the thesis has no such rows
+                  # the delay-compensated estimators: the thesis has no such rows
                   TableRow("ca", "shc", None, None), TableRow("ca", "ahc", None, None),
                   TableRow("harmonic", "shc", None, None),
                   TableRow("harmonic", "ahc", None, None),

@@ -86,8 +86,8 @@ def test_that_a_sample_stamped_after_the_local_clock_is_not_forwarded() -> None:
 
 
 def test_that_jumps_flips_and_future_stamps_never_reach_ekf2_over_zenoh() -> None:
-    # The forwarder's subscriber is the app's (checked_subscriber); before, it had no checks
-    # and a 7 m jump, a 180° yaw and a +30 s stamp were all forwarded.
+    # The forwarder's subscriber is the app's (checked_subscriber), so a 7 m jump, a 180° yaw
+    # and a +30 s stamp are refused before EKF2 could fuse them.
     port = free_tcp_port()
     session = open_session(loopback_config(listen_port=port))
     sub = checked_subscriber(session, keys=KeyConfig(), bodies=["follower"])

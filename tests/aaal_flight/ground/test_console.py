@@ -348,11 +348,10 @@ async def test_that_malformed_payloads_through_the_broker_leave_the_console_comm
 
 async def test_that_a_line_typed_in_an_outage_is_not_sent_late_behind_a_hung_publish(
         broker: Broker) -> None:
-    """The reviewer's case: ``land`` is published to a hung broker (SIGSTOP, no PUBACK), the
-    broker dies, ``abort`` is typed while ``! link lost`` is on the screen, the broker comes
-    back. aiomqtt keeps the pending publish until ``publish_timeout_s`` (long here), so a
-    console that read lines only between publishes used to read ``abort`` then, find the
-    new session up, and send it late."""
+    """``land`` is published to a hung broker (SIGSTOP, no PUBACK), the broker dies, ``abort``
+    is typed while ``! link lost`` is on the screen, the broker comes back. aiomqtt keeps the
+    pending publish until ``publish_timeout_s`` (long here), so a console that read lines only
+    between publishes would read ``abort`` then, find the new session up, and send it late."""
     link = GroundLink(broker.link_config())
     core = ConsoleCore(first_seq=800, telemetry_every_s=0.0)
     typist, screen = Typist(), Screen()
@@ -370,11 +369,11 @@ async def test_that_a_line_typed_in_an_outage_is_not_sent_late_behind_a_hung_pub
             broker.stop(kill=True)  # SIGKILL works on a stopped process
         await screen.shows("! link lost:")
         typist.type("abort")
-        broker.start()  # at once, as in the review: the new session is up within 0.2 s
+        broker.start()  # at once: the new session is up within 0.2 s
         await screen.shows("abort NOT SENT: link down")
         await screen.shows("connected to", times=2)
         await screen.shows("vehicle test1 online", times=2)
-        typist.type("hold")  # anything the old console held back would have gone first
+        typist.type("hold")  # anything a console held back would go out before it
         await screen.shows("hold (seq 801): accepted")
         # The land's session ended without its PUBACK: reported, and never sent again.
         await screen.shows("land (seq 800) may not have been sent")

@@ -1,4 +1,4 @@
-"""The app ends the flight when PX4 leaves OFFBOARD by itself (found by the fault matrix)."""
+"""The app ends the flight when PX4 leaves OFFBOARD by itself: PX4 then ignores its setpoints."""
 
 from __future__ import annotations
 

@@ -1,6 +1,6 @@
 """The fence's predicted stop point uses the braking distance of the hold law the supervisor
-flies (a = −k_v·v capped at brake_accel), checked by integrating that law (found by the
-fence_push row of the fault matrix: |v|²/2a is far too short at walking speeds)."""
+flies (a = −k_v·v capped at brake_accel), checked by integrating that law (|v|²/2a is far too
+short at walking speeds)."""
 
 from __future__ import annotations
 

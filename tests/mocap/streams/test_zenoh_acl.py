@@ -118,7 +118,7 @@ def test_that_a_session_reaching_beyond_loopback_unauthenticated_is_named(zcfg, 
 
 
 def test_that_a_flight_config_refuses_an_unauthenticated_arena_router() -> None:
-    # Before, configs/arena_mocap.toml was plain TCP to a router that must accept anyone.
+    # The shipped arena config authenticates: plain TCP would need a router that accepts anyone.
     cfg = load_flight_config("configs/arena_mocap.toml")
     assert cfg.mocap.zenoh.auth.user == "follower1" and cfg.mocap.zenoh.auth.password_file
     with pytest.raises(ConfigError, match="not on loopback with no authentication"):
