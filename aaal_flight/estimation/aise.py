@@ -123,6 +123,23 @@ def _solve(m: list[list[float]], g: list[float]) -> list[float]:
     return x
 
 
+def markov_parameters(dt: float, b: tuple[float, float, float], k: tuple[float, float, float],
+                      n_f: int) -> list[float]:
+    """``H_i = C Ā^(i−1) B``, i = 1..n_f: the response of the innovations to an input error
+    through the estimator's closed loop ``Ā = A(T)(I − K C)`` (not the open-loop A: the
+    correction feeds each innovation back into the forecast). ``b`` is ``B(T)``, ``k`` the
+    Kalman gain."""
+    h2 = 0.5 * dt * dt
+    ak = (k[0] + dt * k[1] + h2 * k[2], k[1] + dt * k[2], k[2])  # A K: Ā = A − (A K) e1ᵀ
+    v0, v1, v2 = b
+    h = [0.0] * n_f
+    for i in range(n_f):
+        h[i] = v0
+        v0, v1, v2 = (v0 + dt * v1 + h2 * v2 - ak[0] * v0,
+                      v1 + dt * v2 - ak[1] * v0, v2 - ak[2] * v0)
+    return h
+
+
 class AISE:
     """Adaptive input and state estimation (eqs. 20, 22–27); implements ``TargetEstimator``.
 
@@ -249,17 +266,8 @@ class AISE:
         """Eqs. (23)–(27): update θ by RLS on the retrospective cost, then d̂_k = Φ_k θ."""
         ne, nf, lt = self._ne, self._nf, self._lt
         inv_sigma = 1.0 / self.cfg.meas_noise_m
-        # Markov parameters H_i = C Ā^{i−1} B of input error → innovation through the
-        # estimator's closed loop Ā = A (I − K C) = A − (A K) e1ᵀ.
-        h2 = 0.5 * dt * dt
-        ak = (k[0] + dt * k[1] + h2 * k[2], k[1] + dt * k[2], k[2])
-        v0, v1, v2 = b
         inv_h_ref = 1.0 / self._h_ref
-        h = [0.0] * nf
-        for i in range(nf):
-            h[i] = v0 * inv_h_ref
-            v0, v1, v2 = (v0 + dt * v1 + h2 * v2 - ak[0] * v0,
-                          v1 + dt * v2 - ak[1] * v0, v2 - ak[2] * v0)
+        h = [hi * inv_h_ref for hi in markov_parameters(dt, b, k, nf)]
         lam, reset, r_d, u_max = self.cfg.forgetting, self._reset, self.cfg.r_d, self._u_max
         for ax in range(3):
             zh = self._z_hist[ax]

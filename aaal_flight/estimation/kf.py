@@ -81,11 +81,7 @@ class KalmanFilter:
         if dt < 0.0:
             self.dropped_out_of_order += 1
             return
-        q = self._q
-        # Predict: P = A P Aᵀ + Q(dt).
-        ppp = self._ppp + dt * (2.0 * self._ppv + dt * self._pvv) + q * dt**3 / 3.0
-        ppv = self._ppv + dt * self._pvv + q * dt * dt / 2.0
-        pvv = self._pvv + q * dt
+        ppp, ppv, pvv = self._predicted_covariance(dt)
         s = ppp + self._r
         kp = ppp / s
         kv = ppv / s
@@ -114,6 +110,22 @@ class KalmanFilter:
             v_enu_m_s=np.array(v),
             a_enu_m_s2=np.zeros(3),
         )
+
+    def _predicted_covariance(self, dt: float) -> tuple[float, float, float]:
+        """Predict: ``P = A P Aᵀ + Q(dt)`` (eq. 22 and the white-acceleration Q)."""
+        q = self._q
+        return (self._ppp + dt * (2.0 * self._ppv + dt * self._pvv) + q * dt**3 / 3.0,
+                self._ppv + dt * self._pvv + q * dt * dt / 2.0,
+                self._pvv + q * dt)
+
+    def covariance(self, t_s: float) -> np.ndarray | None:
+        """The filter's own 2×2 covariance of ``[p, v]`` (every axis) propagated to ``t_s``,
+        as :meth:`estimate` propagates the state; its ``[0, 0] + meas_noise_m²`` is the
+        innovation variance of a measurement taken at ``t_s``. For consistency checks."""
+        if self._t is None:
+            return None
+        ppp, ppv, pvv = self._predicted_covariance(t_s - self._t)
+        return np.array([[ppp, ppv], [ppv, pvv]])
 
     @property
     def converged(self) -> bool:

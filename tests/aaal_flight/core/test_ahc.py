@@ -21,6 +21,8 @@ T_END_S = 60.0
 # RMS over the first 10 s. Command bound: peak |â_d| ≤ 2.5 (A + |c|).
 RMS_LAST_MAX = 0.01
 PEAK_A_D_HAT_MAX = 2.5
+# |ω̂ − ω| ≤ this × the step (rad/s per s of step): the sampled loop's first-order bias
+OMEGA_BIAS_PER_S = 8.0
 
 
 @pytest.mark.parametrize("p", [1.0, 2.0, 4.0])
@@ -82,8 +84,25 @@ def test_that_an_unknown_frequency_is_learned_on_a_grid(omegas, tau_s):
     # constants from wind and hover-thrust mismatch
     comp = _check_convergence(omega, np.maximum(omega ** 2, 0.3), [0.4, -0.3, 0.8],
                               [0.0, 1.0, 2.0], tau_s)
-    # the frequency the internal model settled on (sampled-data bias of a few %)
-    np.testing.assert_allclose(comp.omega_hat_rad_s, omega, rtol=0.3)
+    # the frequency the internal model settled on: the sampled loop's bias, ≤ 0.08 rad/s at
+    # 100 Hz (measured 0.071 at 0.3 rad/s, ≤ 0.04 elsewhere); it is first order in the
+    # step (next test)
+    np.testing.assert_allclose(comp.omega_hat_rad_s, omega, atol=OMEGA_BIAS_PER_S * 0.01)
+
+
+def test_that_the_frequency_estimate_error_is_the_sampling_s_first_order_bias():
+    # Halving the step halves the error of ω̂ (measured ratio 0.46–0.50): it is the
+    # sampled-data offset of the exact internal model, not a bias of the law.
+    omega = np.array([0.3, 0.8, 3.0])
+    dist = disturbance(const=[0.4, -0.3, 0.8], amp=np.maximum(omega ** 2, 0.3), omega=omega,
+                       phase=[0.0, 1.0, 2.0])
+    err = {}
+    for dt in (0.01, 0.005):
+        comp = AHC(AHCConfig())
+        simulate(comp, dist, T_END_S, tau_s=0.0, dt_s=dt)
+        err[dt] = np.abs(comp.omega_hat_rad_s - omega)
+        assert np.all(err[dt] <= OMEGA_BIAS_PER_S * dt), (dt, err[dt])
+    np.testing.assert_allclose(err[0.005] / err[0.01], 0.5, atol=0.1)
 
 
 @settings(max_examples=8, deadline=None, derandomize=True)

@@ -15,35 +15,45 @@ from sim_stub.quadrotor import Quadrotor, QuadrotorParams, QuadrotorState
 
 
 def _fly(cfg: ControllerConfig, omega: float, t_end_s: float = 20.0):
-    """Ideal sensing, the table vehicle, the carrier on a 1 m circle already at speed."""
+    """Ideal sensing, the table vehicle, the carrier on a 1 m circle already at speed.
+
+    Returns the landing time, the last record, the relative velocity at touchdown and the
+    largest tilt (deg) of the *commands* and of the u_a the law wanted before the limiter
+    (the plant caps its own tilt, so its attitude would say nothing about the limiter)."""
     ctl = Controller(cfg)
     car = Carrier(CarrierConfig(kind="circle", radius_m=1.0, omega_rad_s=omega, ramp_s=0.0))
     prm = QuadrotorParams()
     quad = Quadrotor(prm, QuadrotorState.hovering(prm, np.array([2.0, 0.0, 2.0])))
-    t, max_tilt = 0.0, 0.0
+    t, tilts = 0.0, {"cmd": 0.0, "wanted": 0.0}
     for _ in range(int(t_end_s / 0.01)):
         s = car.sample(t)
         ctl.measure(TargetMeasurement(t, s.p_enu_m, s.v_enu_m_s))
         st = quad.state
         cmd, rec = ctl.step(FollowerState(t, st.p_enu_m, st.v_enu_m_s, st.q_wxyz))
         assert np.all(np.isfinite(cmd.q_wxyz)) and 0.0 <= cmd.thrust_norm <= 1.0
+        w = rec.u_a_wanted
+        tilts["cmd"] = max(tilts["cmd"], math.degrees(tilt_rad(cmd.q_wxyz)))
+        tilts["wanted"] = max(tilts["wanted"], math.degrees(math.atan2(math.hypot(w[0], w[1]),
+                                                                       max(w[2], 1e-9))))
         if cmd.landed:
-            return t, rec, st.v_enu_m_s - s.v_enu_m_s, max_tilt
+            return t, rec, st.v_enu_m_s - s.v_enu_m_s, tilts
         for _ in range(5):
             quad.step(0.002, cmd.q_wxyz, cmd.thrust_norm)
         t += 0.01
-        max_tilt = max(max_tilt, math.degrees(tilt_rad(quad.state.q_wxyz)))
     pytest.fail(f"no landing within {t_end_s} s: q={rec.q}, e_p={rec.e_p}")
 
 
 def test_that_po_lands_on_a_circling_carrier_with_ideal_sensing():
     cfg = ControllerConfig(compensator=CompensatorConfig(kind="po"),
                            estimator=EstimatorConfig(kind="ideal"))
-    t, rec, v_rel, max_tilt = _fly(cfg, omega=1.0)
+    t, rec, v_rel, tilts = _fly(cfg, omega=1.0)
     assert rec.q == 2
     assert math.hypot(rec.e_p[0], rec.e_p[1]) <= 0.15
     assert abs(v_rel[2]) <= 1.0
-    assert max_tilt <= 50.0
+    # the limiter had work to do (the start is 1 m off at 1 m/s relative) and the commands
+    # stayed inside its budget
+    assert tilts["wanted"] > cfg.vehicle.tilt_max_deg + 5.0
+    assert tilts["cmd"] <= cfg.vehicle.tilt_max_deg + 1e-6
     # the record is the law: u_v = v_t − γ_q(e_p), e_v = v_f − u_v
     assert np.allclose(rec.u_v, rec.target.v_enu_m_s - rec.gamma_q)
 

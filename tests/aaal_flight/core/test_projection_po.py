@@ -1,6 +1,7 @@
 """Projection operator (eq. 19) and the PO compensator (eqs. 16–17) on a double integrator."""
 
 import numpy as np
+import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -19,6 +20,42 @@ def test_that_the_estimate_never_leaves_its_bound(theta0, y, dt, theta_max, eps)
     theta = theta0 * (bound / n) if n > bound else theta0  # start inside, anywhere
     out = projected_step(theta, y, dt, theta_max, eps)
     assert np.linalg.norm(out) <= bound * (1 + 1e-12)
+
+
+unit = st.tuples(big, big, big).map(np.array).filter(lambda v: np.linalg.norm(v) > 1e-3)
+
+
+@given(unit, vec, st.floats(0.1, 50.0), st.floats(0.01, 5.0))
+@settings(max_examples=2_000)
+def test_that_on_the_outer_sphere_no_outward_component_is_left(direction, y, theta_max, eps):
+    # (19) itself, without the discrete step's radial clamp: f(θ) = 1 on ‖θ‖ = θ_M + ε, so the
+    # whole outward part of y is removed there and θ̇ = proj(θ, y) cannot cross that sphere.
+    # (The printed denominator 2εθ_M² + ε² gives f < 1 there: the bound it keeps is
+    # √((1 + 2ε)θ_M² + ε²), docs/design-notes.md.)
+    theta = direction * ((theta_max + eps) / np.linalg.norm(direction))
+    out = proj(theta, y, theta_max, eps)
+    assert theta @ out <= 1e-9 * np.linalg.norm(theta) * (1.0 + np.linalg.norm(y))
+
+
+@given(unit, vec, st.floats(0.0, 0.999), st.floats(0.1, 50.0), st.floats(0.01, 5.0))
+@settings(max_examples=2_000)
+def test_that_inside_theta_m_the_update_is_untouched(direction, y, r, theta_max, eps):
+    theta = direction * (r * theta_max / np.linalg.norm(direction))  # f(θ) ≤ 0
+    assert np.array_equal(proj(theta, y, theta_max, eps), y)
+
+
+def test_that_the_continuous_projection_alone_keeps_theta_within_theta_m_plus_eps():
+    # θ̇ = proj(θ, y) with a constant outward push, integrated finely with no radial clamp:
+    # θ settles on the sphere θ_M + ε (where f = 1), not beyond it.
+    theta_max, eps, dt = 12.0, 0.5, 1e-4
+    theta = np.array([11.0, 1.0, -2.0])
+    y = np.array([40.0, 5.0, -20.0])
+    peak = 0.0
+    for _ in range(20_000):
+        theta = theta + dt * proj(theta, y, theta_max, eps)
+        peak = max(peak, float(np.linalg.norm(theta)))
+    assert peak <= theta_max + eps + 1e-2
+    assert np.linalg.norm(theta) == pytest.approx(theta_max + eps, abs=1e-2)
 
 
 def test_that_projection_leaves_inward_updates_untouched():

@@ -16,17 +16,19 @@ from mocap.base.tomlconf import ConfigError, build
 from tests.aaal_flight.estimation.harmonic import harmonic_figures
 
 
-@pytest.mark.parametrize("omega, a_ratio, a_lag_s", [
-    # measured (3 seeds): ω=1: 0.99–1.00, 177–188 ms; ω=2: 1.016–1.024, 66–72 ms
-    (1.0, (0.90, 1.10), (0.120, 0.260)),
-    (2.0, (0.95, 1.10), (0.040, 0.110)),
+@pytest.mark.parametrize("omega, a_ratio, a_lag_s, a_rms_max", [
+    # measured (3 seeds): ω=1: 0.99–1.02, 177–188 ms, RMS 0.170–0.172 m/s² (of Rω² = 1);
+    # ω=2: 1.016–1.046, 66–86 ms, RMS 0.81–0.88 m/s² (of 4)
+    (1.0, (0.90, 1.10), (0.120, 0.260), 0.20),
+    (2.0, (0.95, 1.10), (0.040, 0.110), 0.95),
 ])
 def test_that_aise_acceleration_of_a_circle_has_the_documented_phase_and_amplitude(
-        omega, a_ratio, a_lag_s):
+        omega, a_ratio, a_lag_s, a_rms_max):
     f = harmonic_figures(lambda: AISE(AISEConfig()), omega, duration_s=30, seed=11)
     a, v = f["a"], f["v"]
     assert a_ratio[0] < a.amplitude_ratio < a_ratio[1]
     assert a_lag_s[0] < a.lag_s < a_lag_s[1]
+    assert a.rms_error < a_rms_max
     # velocity: measured amplitude 1.02–1.04, lag ≤ 6 ms at these ω
     assert 0.99 < v.amplitude_ratio < 1.07
     assert abs(v.lag_s) < 0.015
@@ -107,3 +109,20 @@ def test_that_the_small_spd_solver_matches_numpy(n):
     g = rng.normal(size=n)
     np.testing.assert_allclose(_solve(m.tolist(), g.tolist()), np.linalg.solve(m, g),
                                rtol=1e-10, atol=1e-12)
+
+
+@pytest.mark.parametrize("dt", [1 / 30, 1 / 120, 0.07])
+def test_that_the_markov_parameters_are_those_of_the_closed_loop_estimator(dt):
+    # G_f's H_i = C Ā^(i−1) B with Ā = A(I − K C) (Ansari & Bernstein), not C A^(i−1) B.
+    # (The open-loop A changes the circle figures by less than their seed-to-seed spread
+    # at the default r_d, so only this test sees it; docs/testing.md.)
+    from aaal_flight.estimation.aise import markov_parameters
+
+    a = np.array([[1.0, dt, dt * dt / 2], [0.0, 1.0, dt], [0.0, 0.0, 1.0]])
+    b = np.array([dt ** 3 / 6, dt * dt / 2, dt])
+    k = np.array([0.6, 4.0 / dt * 0.3, 0.2 / dt ** 2])
+    c = np.array([1.0, 0.0, 0.0])
+    a_bar = a @ (np.eye(3) - np.outer(k, c))
+    expected = [c @ np.linalg.matrix_power(a_bar, i) @ b for i in range(6)]
+    got = markov_parameters(dt, tuple(b), tuple(k), 6)
+    np.testing.assert_allclose(got, expected, rtol=1e-12, atol=1e-18)

@@ -72,3 +72,48 @@ def test_that_bad_kf_config_names_the_key(table, key):
     with pytest.raises(ConfigError) as exc:
         build(KFConfig, table, source="est.toml")
     assert key in str(exc.value) and "est.toml" in str(exc.value)
+
+
+def _monte_carlo(runs: int = 100, steps: int = 150, seed: int = 4):
+    """NIS and NEES of the KF on its own model (white acceleration of PSD q, white position
+    noise σ, irregular 20–60 Hz sampling), per step, averaged over runs × 3 axes."""
+    cfg = KFConfig(meas_noise_m=NOISE)
+    q, r = cfg.accel_noise_psd_m2_s3, cfg.meas_noise_m ** 2
+    rng = np.random.default_rng(seed)
+    gaps = rng.uniform(1 / 60, 1 / 20, steps)  # the same times in every run
+    nis = np.zeros((steps, runs, 3))
+    nees = np.zeros((steps, runs, 3))
+    for j in range(runs):
+        kf = KalmanFilter(cfg)
+        p = np.zeros(3)
+        v = rng.normal(0.0, cfg.init_vel_std_m_s, 3)  # the filter starts at v = 0, σ_v
+        t = 0.0
+        kf.update(TargetMeasurement(t_meas_s=t, p_enu_m=p + rng.normal(0.0, NOISE, 3)))
+        for k, dt in enumerate(gaps):
+            q_d = q * np.array([[dt ** 3 / 3, dt ** 2 / 2], [dt ** 2 / 2, dt]])
+            w = np.linalg.cholesky(q_d) @ rng.normal(size=(2, 3))
+            p, v, t = p + dt * v + w[0], v + w[1], t + dt
+            y = p + rng.normal(0.0, NOISE, 3)
+            pred, p_pred = kf.estimate(t), kf.covariance(t)
+            nis[k, j] = (y - pred.p_enu_m) ** 2 / (p_pred[0, 0] + r)
+            kf.update(TargetMeasurement(t_meas_s=t, p_enu_m=y))
+            est, cov = kf.estimate(t), np.linalg.inv(kf.covariance(t))
+            err = np.stack((est.p_enu_m - p, est.v_enu_m_s - v))  # (2, 3)
+            nees[k, j] = np.einsum("ia,ij,ja->a", err, cov, err)
+    return nis.reshape(steps, -1), nees.reshape(steps, -1)
+
+
+def test_that_the_kf_is_consistent_nis_and_nees_within_their_chi2_bounds():
+    # Bar-Shalom's consistency tests: with M independent runs, M·mean NIS ~ χ²(M) and
+    # M·mean NEES ~ χ²(2M) at every step if the filter's covariance is the true one. A wrong
+    # noise model (r ×4) or a wrong covariance update breaks them.
+    from scipy.stats import chi2
+
+    nis, nees = _monte_carlo()
+    m = nis.shape[1]
+    for avg, dof in ((nis.mean(axis=1), 1), (nees.mean(axis=1), 2)):
+        lo, hi = chi2.ppf([0.005, 0.995], dof * m) / m
+        inside = (avg >= lo) & (avg <= hi)
+        assert inside.mean() >= 0.95, (dof, inside.mean(), avg.min(), avg.max())
+        # and over the whole run (time-correlated samples: a loose ±10 % on the mean)
+        assert abs(avg.mean() / dof - 1.0) < 0.1, (dof, avg.mean())

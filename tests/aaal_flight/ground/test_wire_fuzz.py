@@ -10,6 +10,7 @@ from hypothesis import strategies as st
 
 from aaal_flight.ground.link import GroundLink
 from aaal_flight.ground.schema import command_payload
+from tests.conftest import SPEED_CHECKS
 
 from .conftest import Broker
 from .test_link_broker import operator, running, until
@@ -21,7 +22,7 @@ malformed = (st.binary(max_size=200)
 
 
 @settings(max_examples=4, deadline=None,
-          suppress_health_check=[HealthCheck.function_scoped_fixture])
+          suppress_health_check=[*SPEED_CHECKS, HealthCheck.function_scoped_fixture])
 @given(payloads=st.lists(malformed, min_size=10, max_size=25))
 def test_that_generated_malformed_payloads_over_mqtt_are_all_refused(
         broker: Broker, payloads: list[bytes]) -> None:

@@ -1,0 +1,21 @@
+"""Hypothesis settings for every test: verdicts that cannot depend on the machine's speed.
+
+The ``ci`` profile (loaded by default; ``--hypothesis-profile`` or HYPOTHESIS_PROFILE picks
+another) keeps each test's example count but drops everything that measures time: no
+deadline, and no health check that fails because generating or running examples was slow
+on a loaded machine (``too_slow``, ``data_too_large``, ``large_base_example``). Tests that
+pass their own ``suppress_health_check`` must extend :data:`SPEED_CHECKS`, since a test's
+list replaces the profile's. Docs: docs/testing.md.
+"""
+
+from __future__ import annotations
+
+import os
+
+from hypothesis import HealthCheck, settings
+
+SPEED_CHECKS = (HealthCheck.too_slow, HealthCheck.data_too_large, HealthCheck.large_base_example)
+
+settings.register_profile("ci", deadline=None, suppress_health_check=SPEED_CHECKS,
+                          print_blob=True)
+settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "ci"))
