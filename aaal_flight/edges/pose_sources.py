@@ -84,15 +84,19 @@ class MocapSource:
         self.clock = clock
         self._session = None
         self._sub = None
+        self._clock_server = None
         self._queue: asyncio.Queue | None = None
         self.t_pose_s: float | None = None
 
     async def start(self) -> None:
+        from mocap.streams.clock_sync import ClockServer
         from mocap.streams.zenoh_io import checked_subscriber, open_session
         try:
             self._session = await asyncio.to_thread(open_session, self.cfg.zenoh)
         except Exception as exc:  # noqa: BLE001 - zenoh raises its own error types
             raise PoseSourceError(f"mocap: cannot open the Zenoh session: {exc}") from None
+        # Bridges on other computers ([clock] mode = "sync") re-base onto this clock.
+        self._clock_server = ClockServer(self._session, self.cfg.zenoh.keys, clock=self.clock)
         self._sub = checked_subscriber(self._session, keys=self.cfg.zenoh.keys,
                                        bodies=[self.cfg.carrier_body], clock=self.clock,
                                        cfg=self.cfg.plausibility)
@@ -108,11 +112,11 @@ class MocapSource:
             await asyncio.sleep(0.02)
 
     async def stop(self) -> None:
-        for obj in (self._sub, self._session):
+        for obj in (self._sub, self._clock_server, self._session):
             if obj is not None:
                 with contextlib.suppress(Exception):
                     obj.close()
-        self._sub = self._session = None
+        self._sub = self._clock_server = self._session = None
 
     def drain(self) -> list[TargetMeasurement]:
         out: list[TargetMeasurement] = []

@@ -275,7 +275,10 @@ class FlightApp:
         # The same ingest checks as the carrier's pose: EKF2 must not fuse what the app refuses.
         sub = checked_subscriber(session, keys=z.keys, bodies=[ev.body], clock=self.clock,
                                  cfg=self.cfg.mocap.plausibility)
+        from mocap.streams.clock_sync import ClockServer
+        clock_server = ClockServer(session, z.keys, clock=self.clock)  # docs/mocap.md, Clocks
         self._closers.append(sub.close)
+        self._closers.append(clock_server.close)
         self._closers.append(session.close)
         fwd = ExternalVisionForwarder(sub.latest, MocapAsync(self.link.system).set_odometry, ev,
                                       clock=self.clock)

@@ -40,6 +40,7 @@ from mocap.base.tomlconf import ConfigError, bounds, load, positive
 from mocap.bridges import natnet_wire as wire
 from mocap.bridges.natnet_wire import NatNetError, NatNetFrame, parse_frame
 from mocap.bridges.status import StatusBook
+from mocap.streams.clock_sync import ClockConfig
 from mocap.streams.ingest import yup_quat_to_enu_flu, yup_vec_to_enu
 from mocap.streams.schema import PoseMessage, check_body_name
 from mocap.streams.zenoh_io import ZenohConfig
@@ -296,10 +297,11 @@ class NatNetSession:
 
 @dataclass(frozen=True)
 class BridgeConfig:
-    """``natnet.toml``: the ``[natnet]`` stream and the ``[zenoh]`` session."""
+    """``natnet.toml``: the ``[natnet]`` stream, the ``[zenoh]`` session and the ``[clock]``."""
 
     natnet: NatNetConfig = field(default_factory=lambda: NatNetConfig(natnet_version="4.1"))
     zenoh: ZenohConfig = field(default_factory=ZenohConfig)
+    clock: ClockConfig = field(default_factory=ClockConfig)
     bridge_name: str = "natnet"
     status_period_s: float = field(default=1.0, metadata=positive())
 

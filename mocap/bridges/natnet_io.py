@@ -17,6 +17,7 @@ from typing import Any
 
 from mocap.bridges.natnet import BridgeConfig, NatNetConfig, NatNetSession
 from mocap.bridges.status import StatusBook, StatusPublisher, format_lines
+from mocap.streams.clock_sync import ClockSync, offset_source
 from mocap.streams.schema import PoseMessage
 from mocap.streams.zenoh_io import PosePublisher, open_session
 
@@ -50,7 +51,7 @@ class NatNetBridge:
 
     def __init__(self, cfg: NatNetConfig, publish: Callable[[PoseMessage], PoseMessage],
                  book: StatusBook, *, clock: Clock = time.monotonic,
-                 clock_offset_s: Callable[[], float] = lambda: 0.0) -> None:
+                 clock_offset_s: Callable[[], float | None] = lambda: 0.0) -> None:
         self.cfg, self.book, self.clock = cfg, book, clock
         self.session = NatNetSession(cfg, book)
         self._publish = publish
@@ -85,6 +86,9 @@ class NatNetBridge:
                 continue
             offset = self._offset()
             for msg in self.session.feed(data, t_rx):
+                if offset is None:  # a bridge off the app's computer, not synced yet
+                    self.book.count("clock_unsynced", body=msg.body)
+                    continue
                 if offset:
                     msg = _shift(msg, offset)
                 out = self._publish(msg)
@@ -117,7 +121,9 @@ def run_bridge_process(cfg: BridgeConfig, *, max_frames: int | None = None,
             pubs[msg.body] = PosePublisher(session, msg.body, keys=cfg.zenoh.keys)
         return pubs[msg.body].publish_message(msg)
 
-    bridge = NatNetBridge(cfg.natnet, publish, book, clock=clock)
+    sync = ClockSync(session, cfg.clock, cfg.zenoh.keys) if cfg.clock.mode == "sync" else None
+    bridge = NatNetBridge(cfg.natnet, publish, book, clock=clock,
+                          clock_offset_s=offset_source(sync, book))
     next_status = clock()
     interrupted = False
     try:
@@ -138,6 +144,8 @@ def run_bridge_process(cfg: BridgeConfig, *, max_frames: int | None = None,
         interrupted = True
     finally:
         bridge.close()
+        if sync is not None:
+            sync.close()
         status_pub.publish(book.snapshot(clock()))
         time.sleep(0.05)  # let express puts leave before the session closes
         session.close()

@@ -29,6 +29,7 @@ import zenoh
 
 from mocap.base.tomlconf import positive
 from mocap.bridges.status import StatusBook
+from mocap.streams.clock_sync import ClockConfig, ClockSync, offset_source
 from mocap.streams.schema import PoseMessage, check_body_name
 from mocap.streams.zenoh_io import PosePublisher, ZenohConfig
 
@@ -133,12 +134,14 @@ class Ros2Relay:
     def __init__(self, session: zenoh.Session, ros_key: str, publisher: PosePublisher, *,
                  time_source: Literal["receive", "stamp"] = "receive",
                  stamp_offset_s: float = 0.0, clock: Callable[[], float] = time.monotonic,
-                 book: StatusBook | None = None) -> None:
+                 book: StatusBook | None = None,
+                 clock_offset_s: Callable[[], float | None] = lambda: 0.0) -> None:
         self._pub = publisher
         self._time_source = time_source
         self._offset = stamp_offset_s
         self._clock = clock
         self._book = book
+        self._clock_offset = clock_offset_s
         self._lock = threading.Lock()
         self.relayed = 0
         self.malformed = 0
@@ -146,6 +149,13 @@ class Ros2Relay:
 
     def _on_sample(self, sample: zenoh.Sample) -> None:
         t_rx = self._clock()
+        if self._time_source == "receive":
+            offset = self._clock_offset()
+            if offset is None:  # a relay off the app's computer, not synced yet
+                if self._book is not None:
+                    self._book.count("clock_unsynced", body=self._pub.body)
+                return
+            t_rx += offset
         try:
             ps = decode_pose_stamped(sample.payload.to_bytes())
             t_cap = t_rx if self._time_source == "receive" else ps.stamp_s - self._offset
@@ -196,6 +206,7 @@ class Ros2BridgeConfig:
         topics=(("vrpn_mocap/follower/pose", "follower"),
                 ("vrpn_mocap/carrier/pose", "carrier"))))
     zenoh: ZenohConfig = field(default_factory=ZenohConfig)
+    clock: ClockConfig = field(default_factory=ClockConfig)
     bridge_name: str = "ros2"
     status_period_s: float = field(default=1.0, metadata=positive())
 
@@ -212,9 +223,12 @@ def run_ros2_bridge(cfg: Ros2BridgeConfig, *, seconds: float | None = None,
     session = open_session(cfg.zenoh)
     book = StatusBook(cfg.bridge_name, "ros2")
     status_pub = StatusPublisher(session, cfg.bridge_name, cfg.zenoh.keys)
+    sync = ClockSync(session, cfg.clock, cfg.zenoh.keys) if cfg.clock.mode == "sync" else None
+    offset = offset_source(sync, book)
     relays = [Ros2Relay(session, topic, PosePublisher(session, body, keys=cfg.zenoh.keys),
                         time_source=cfg.ros2.time_source,
-                        stamp_offset_s=cfg.ros2.stamp_offset_s, clock=clock, book=book)
+                        stamp_offset_s=cfg.ros2.stamp_offset_s, clock=clock, book=book,
+                        clock_offset_s=offset)
               for topic, body in cfg.ros2.topics]
     book.set_state("streaming", ", ".join(f"{t} -> {b}" for t, b in cfg.ros2.topics))
     end = None if seconds is None else clock() + seconds
@@ -231,6 +245,8 @@ def run_ros2_bridge(cfg: Ros2BridgeConfig, *, seconds: float | None = None,
     finally:
         for r in relays:
             r.close()
+        if sync is not None:
+            sync.close()
         status_pub.publish(book.snapshot(clock()))
         time.sleep(0.05)
         session.close()

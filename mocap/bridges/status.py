@@ -54,6 +54,9 @@ class BridgeStatus:
     bodies: tuple[BodyStatus, ...] = ()
     counters: tuple[tuple[str, int], ...] = ()
     detail: str = ""
+    clock: str = "local"                   # "local", or "sync" (mocap.streams.clock_sync)
+    clock_offset_s: float = math.nan       # added to capture times ("sync"); NaN: none yet
+    clock_uncertainty_s: float = math.nan  # bound of that offset (half its round trip)
     version: int = field(default=STATUS_VERSION)
 
     def counter(self, name: str) -> int:
@@ -78,6 +81,8 @@ class StatusBook:
         self.bridge, self.kind, self.window_s = bridge, kind, window_s
         self.state = "starting"
         self.detail = ""
+        self.clock = "local"
+        self._clock_offset = (math.nan, math.nan)
         self._bodies: dict[str, _Body] = {}
         self._counters: dict[str, int] = {}
         self._lock = threading.Lock()
@@ -85,6 +90,11 @@ class StatusBook:
     def set_state(self, state: str, detail: str = "") -> None:
         with self._lock:
             self.state, self.detail = state, detail
+
+    def set_clock(self, mode: str, offset_s: float = math.nan,
+                  uncertainty_s: float = math.nan) -> None:
+        with self._lock:
+            self.clock, self._clock_offset = mode, (offset_s, uncertainty_s)
 
     def published(self, body: str, publisher_id: int, t_capture_s: float, now_s: float, *,
                   occluded: bool = False) -> None:
@@ -131,7 +141,8 @@ class StatusBook:
                     published=b.published, occluded=b.occluded, dropped=b.dropped,
                     rejected=b.rejected))
             return BridgeStatus(self.bridge, self.kind, self.state, now_s, tuple(bodies),
-                                tuple(sorted(self._counters.items())), self.detail)
+                                tuple(sorted(self._counters.items())), self.detail,
+                                self.clock, *self._clock_offset)
 
 
 # ------------------------------------------------------------------------------ wire form
@@ -141,11 +152,21 @@ class StatusDecodeError(ValueError):
     """A payload was not a bridge status."""
 
 
+def _num(x: float) -> float | None:
+    return None if math.isnan(x) else x
+
+
+def _float(x: Any) -> float:
+    return math.nan if x is None else float(x)
+
+
 def to_dict(s: BridgeStatus) -> dict[str, Any]:
     return {"version": s.version, "bridge": s.bridge, "kind": s.kind, "state": s.state,
             "t_s": s.t_s, "detail": s.detail, "counters": dict(s.counters),
+            "clock": s.clock, "clock_offset_s": _num(s.clock_offset_s),
+            "clock_uncertainty_s": _num(s.clock_uncertainty_s),
             "bodies": [{"body": b.body, "publisher_id": b.publisher_id, "rate_hz": b.rate_hz,
-                        "age_s": None if math.isnan(b.age_s) else b.age_s,
+                        "age_s": _num(b.age_s),
                         "published": b.published, "occluded": b.occluded,
                         "dropped": b.dropped, "rejected": b.rejected} for b in s.bodies]}
 
@@ -164,12 +185,13 @@ def decode(payload: bytes) -> BridgeStatus:
         bodies = tuple(BodyStatus(
             body=str(b["body"]), publisher_id=int(b["publisher_id"]),
             rate_hz=float(b["rate_hz"]),
-            age_s=math.nan if b["age_s"] is None else float(b["age_s"]),
+            age_s=_float(b["age_s"]),
             published=int(b["published"]), occluded=int(b["occluded"]),
             dropped=int(b["dropped"]), rejected=int(b["rejected"])) for b in d["bodies"])
         counters = tuple(sorted((str(k), int(v)) for k, v in dict(d["counters"]).items()))
         return BridgeStatus(str(d["bridge"]), str(d["kind"]), str(d["state"]), float(d["t_s"]),
-                            bodies, counters, str(d.get("detail", "")))
+                            bodies, counters, str(d.get("detail", "")), str(d["clock"]),
+                            _float(d["clock_offset_s"]), _float(d["clock_uncertainty_s"]))
     except StatusDecodeError:
         raise
     except (ValueError, KeyError, TypeError, AttributeError) as exc:
@@ -180,6 +202,9 @@ def format_lines(s: BridgeStatus) -> list[str]:
     """Human lines: one for the bridge, one per body."""
     bad = " ".join(f"{k} {v}" for k, v in s.counters if v)
     head = f"{s.bridge} ({s.kind}) {s.state}" + (f": {s.detail}" if s.detail else "")
+    if s.clock == "sync":
+        head += ("   clock NOT SYNCED" if math.isnan(s.clock_offset_s) else
+                 f"   clock {s.clock_offset_s * 1e3:+.3f} ms ±{s.clock_uncertainty_s * 1e3:.3f}")
     lines = [head + (f"   {bad}" if bad else "")]
     for b in s.bodies:
         age = "-" if math.isnan(b.age_s) else f"{b.age_s * 1e3:.1f} ms"

@@ -28,6 +28,7 @@ from typing import Any, Literal, Protocol
 
 from mocap.base.tomlconf import bounds, positive
 from mocap.bridges.status import StatusBook
+from mocap.streams.clock_sync import ClockConfig, ClockSync, offset_source
 from mocap.streams.schema import PoseMessage, check_body_name
 from mocap.streams.zenoh_io import ZenohConfig
 
@@ -72,8 +73,10 @@ class ViconBridge:
 
     def __init__(self, client: ViconClient, cfg: ViconConfig,
                  publish: Callable[[PoseMessage], PoseMessage], book: StatusBook, *,
-                 clock: Callable[[], float] = time.monotonic) -> None:
+                 clock: Callable[[], float] = time.monotonic,
+                 clock_offset_s: Callable[[], float | None] = lambda: 0.0) -> None:
         self.client, self.cfg, self.book, self.clock = client, cfg, book, clock
+        self._offset = clock_offset_s
         self._publish = publish
         self._names = dict(cfg.subjects)
         self._last_frame: int | None = None
@@ -116,6 +119,11 @@ class ViconBridge:
         t_cap = t_rx - lat if 0.0 <= lat <= self.cfg.max_latency_s else t_rx
         if t_cap == t_rx and lat != 0.0:
             self.book.count("implausible_latency")
+        offset = self._offset()
+        if offset is None:  # a bridge off the app's computer, not synced yet
+            self.book.count("clock_unsynced")
+            return
+        t_cap, t_rx = t_cap + offset, t_rx + offset
         for i in range(int(self.client.get_subject_count())):
             self._subject(str(self.client.get_subject_name(i)), t_cap, t_rx)
 
@@ -166,6 +174,7 @@ class ViconBridgeConfig:
 
     vicon: ViconConfig = field(default_factory=ViconConfig)
     zenoh: ZenohConfig = field(default_factory=ZenohConfig)
+    clock: ClockConfig = field(default_factory=ClockConfig)
     bridge_name: str = "vicon"
     status_period_s: float = field(default=1.0, metadata=positive())
 
@@ -190,7 +199,9 @@ def run_vicon_bridge(cfg: ViconBridgeConfig, *, seconds: float | None = None,
             pubs[msg.body] = PosePublisher(session, msg.body, keys=cfg.zenoh.keys)
         return pubs[msg.body].publish_message(msg)
 
-    bridge = ViconBridge(client, cfg.vicon, publish, book, clock=clock)
+    sync = ClockSync(session, cfg.clock, cfg.zenoh.keys) if cfg.clock.mode == "sync" else None
+    bridge = ViconBridge(client, cfg.vicon, publish, book, clock=clock,
+                         clock_offset_s=offset_source(sync, book))
     end = None if seconds is None else clock() + seconds
     next_status = clock()
     try:
@@ -205,6 +216,8 @@ def run_vicon_bridge(cfg: ViconBridgeConfig, *, seconds: float | None = None,
     except KeyboardInterrupt:
         pass
     finally:
+        if sync is not None:
+            sync.close()
         status_pub.publish(book.snapshot(clock()))
         time.sleep(0.05)
         session.close()
