@@ -74,7 +74,7 @@ def trajectory_from_args(args: argparse.Namespace):
 
 
 def flight_config_from_args(args: argparse.Namespace):
-    from aaal_flight.carrier.flight import CarrierFlightConfig
+    from aaal_flight.carrier.plan import CarrierFlightConfig
     from mocap.base.tomlconf import apply_overrides, build, read_toml
     source = args.config or "--set"
     table = read_toml(args.config) if args.config else {}
@@ -113,7 +113,8 @@ def _exit_code(outcome: str) -> int:
 
 
 def run(args: argparse.Namespace) -> int:
-    from aaal_flight.carrier.flight import FlightResult, validate_trajectory
+    from aaal_flight.carrier.flight import FlightResult
+    from aaal_flight.carrier.plan import validate_trajectory
 
     try:
         traj = trajectory_from_args(args)

@@ -172,7 +172,8 @@ def carrier_path(traj: CarrierConfig, n: int = 200) -> np.ndarray:
 
 async def dry_run(opts: DryRunOptions, progress: Callable[[str], None] = lambda s: None
                   ) -> DryRunResult:
-    from aaal_flight.carrier.flight import CarrierFlightConfig, FlightSignals, fly_carrier
+    from aaal_flight.carrier.flight import FlightSignals, fly_carrier
+    from aaal_flight.carrier.plan import CarrierFlightConfig
     from aaal_flight.edges.vehicle_link import VehicleLinkConfig
 
     base_port, zenoh_port = free_udp_port(), free_tcp_port()

@@ -52,7 +52,8 @@ class RowFlight:
 
     def __init__(self, spec: FaultSpec, q: int, mopts: MatrixOptions,
                  progress: Callable[[str], None]) -> None:
-        from aaal_flight.carrier.flight import CarrierFlightConfig, FlightSignals
+        from aaal_flight.carrier.flight import FlightSignals
+        from aaal_flight.carrier.plan import CarrierFlightConfig
         from aaal_flight.harness.dry_run import DryRunOptions, StubProcess, carrier_config
 
         self.spec, self.q, self.mopts, self.progress = spec, q, mopts, progress

@@ -15,7 +15,8 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from aaal_flight.carrier.flight import CarrierFlightConfig, FlightSignals, fly_carrier
+from aaal_flight.carrier.flight import FlightSignals, fly_carrier
+from aaal_flight.carrier.plan import CarrierFlightConfig
 from aaal_flight.carrier.trajectory import circle_errors
 from aaal_flight.edges.vehicle_link import VehicleLinkConfig
 from mocap.base.ports import free_udp_port

@@ -10,7 +10,7 @@ from __future__ import annotations
 import argparse
 import asyncio
 
-from aaal_flight.carrier.flight import CarrierFlightConfig
+from aaal_flight.carrier.plan import CarrierFlightConfig
 from aaal_flight.commands.carrier import _fly
 from aaal_flight.ground.link import GroundLink
 from aaal_flight.ground.schema import command_payload

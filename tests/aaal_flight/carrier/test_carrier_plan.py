@@ -8,7 +8,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from aaal_flight.carrier.flight import (
+from aaal_flight.carrier.plan import (
     G_M_S2,
     CarrierFlightConfig,
     CarrierLimits,
