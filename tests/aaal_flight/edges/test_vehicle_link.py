@@ -43,6 +43,19 @@ async def test_that_offboard_attitude_flies_and_a_silent_loop_trips_px4s_failsaf
                                   "PX4's offboard-loss failsafe")
 
 
+async def test_that_offboard_requested_without_a_setpoint_stream_is_refused():
+    # PX4 switches to OFFBOARD only while setpoints arrive: the caller streams first
+    async with running_stub(vehicles=1) as world:
+        async with VehicleLink(VehicleLinkConfig(url=world.vehicles[0].mavsdk_url)) as link:
+            await link.wait_healthy()
+            await link.arm()
+            await link.takeoff(1.5)
+            await link.wait_until(lambda: link.telemetry.flight_mode == "HOLD", 15, "take-off")
+            with pytest.raises(VehicleLinkError, match="refused OFFBOARD"):
+                await link.request_offboard()
+            assert link.telemetry.flight_mode == "HOLD"
+
+
 async def test_that_the_watchdog_hold_works_from_another_thread():
     async with running_stub(vehicles=1) as world:
         async with VehicleLink(VehicleLinkConfig(url=world.vehicles[0].mavsdk_url)) as link:
