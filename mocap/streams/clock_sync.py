@@ -8,15 +8,17 @@ on another computer (Motive's PC, the arena laptop) asks the app's :class:`Clock
     t0 = local send time,  T = the app's time in the reply,  t1 = local receive time
     offset = T − (t0 + t1) / 2,   |error| ≤ (t1 − t0) / 2
 
-as the NatNet SDK itself syncs with Motive, and as :mod:`aaal_flight.edges.vehicle_clock`
+as the NatNet SDK itself syncs with Motive, and as ``aaal_flight.edges.vehicle_clock``
 maps PX4's boot time: of the exchanges in a sliding window, the one with the smallest round
 trip bounds the error best, and its offset is used. :class:`OffsetFilter` is that rule, pure
 (times are arguments); :class:`ClockSync` runs the exchanges on its own thread.
 
 A bridge in ``[clock] mode = "sync"`` adds the offset to every capture time, and publishes
 nothing while no exchange within ``max_uncertainty_s`` is in the window (counted
-``clock_unsynced``): a pose on the wrong clock is worse than none. Its status carries the
-offset and its bound; ``aaal mocap-status`` shows them.
+``clock_unsynced``): a pose on the wrong clock is worse than none. Two servers answering one
+query (two apps on different computers) are refused alike: one bridge can re-base onto one
+app's clock only. Its status carries the offset and its bound; ``aaal mocap-status`` shows
+them.
 """
 
 from __future__ import annotations
@@ -38,6 +40,7 @@ from mocap.streams.schema import KeyConfig
 
 _REPLY = struct.Struct("<d")
 _NONCE_BYTES = 8
+_ID_BYTES = 8
 
 
 def clock_key(keys: KeyConfig) -> str:
@@ -56,11 +59,13 @@ class ClockConfig:
 
 
 class ClockServer:
-    """Answers every clock query with ``clock()`` (the app's clock) and the query's nonce."""
+    """Answers every clock query with ``clock()`` (the app's clock), the query's nonce and
+    this server's random id (so a bridge sees two servers answering, and refuses both)."""
 
     def __init__(self, session: zenoh.Session, keys: KeyConfig | None = None, *,
                  clock: Callable[[], float] = time.monotonic) -> None:
         self._clock = clock
+        self.server_id = secrets.token_bytes(_ID_BYTES)
         self.key = clock_key(keys or KeyConfig())
         self.answered = 0
         self._q = session.declare_queryable(self.key, self._on_query)
@@ -69,7 +74,7 @@ class ClockServer:
         nonce = query.payload.to_bytes() if query.payload is not None else b""
         if len(nonce) != _NONCE_BYTES:
             return  # not one of ours: no answer
-        query.reply(query.key_expr, _REPLY.pack(self._clock()) + nonce)
+        query.reply(query.key_expr, _REPLY.pack(self._clock()) + nonce + self.server_id)
         self.answered += 1
 
     def close(self) -> None:
@@ -118,22 +123,41 @@ class ClockSync:
         self._lock = threading.Lock()
         self._stop = threading.Event()
         self.bad_replies = 0
+        self.conflicts = 0       # exchanges answered by more than one server (none used)
+        self.server_changes = 0  # a new server id (the app restarted): the window restarts
+        self._server_id: bytes | None = None
         self._thread = threading.Thread(target=self._run, name="clock-sync", daemon=True)
         self._thread.start()
 
     def exchange(self) -> None:
         nonce = secrets.token_bytes(_NONCE_BYTES)
         t0 = self._clock()
-        for reply in self._session.get(self.key, payload=nonce, timeout=self.cfg.timeout_s):
+        got: list[tuple[float, float, bytes]] = []  # (server time, t1, server id)
+        # No consolidation: Zenoh's default keeps one reply per key, which would hide a second
+        # server answering on the same key.
+        for reply in self._session.get(self.key, payload=nonce, timeout=self.cfg.timeout_s,
+                                       consolidation=zenoh.ConsolidationMode.NONE):
             t1 = self._clock()
             ok = reply.ok
             data = ok.payload.to_bytes() if ok is not None else b""
-            if len(data) != _REPLY.size + _NONCE_BYTES or data[_REPLY.size:] != nonce:
+            if len(data) != _REPLY.size + _NONCE_BYTES + _ID_BYTES or \
+                    data[_REPLY.size:_REPLY.size + _NONCE_BYTES] != nonce:
                 with self._lock:
                     self.bad_replies += 1
                 continue
-            (t_server,) = _REPLY.unpack_from(data)
-            with self._lock:
+            got.append((_REPLY.unpack_from(data)[0], t1, data[-_ID_BYTES:]))
+        with self._lock:
+            ids = {g[2] for g in got}
+            if len(ids) > 1:  # two clocks answer: which is the app's is unknowable, use none
+                self.conflicts += 1
+                self._filter = OffsetFilter(self.cfg.window_s)
+                return
+            for t_server, t1, sid in got:
+                if sid != self._server_id:
+                    if self._server_id is not None:
+                        self.server_changes += 1
+                    self._server_id = sid
+                    self._filter = OffsetFilter(self.cfg.window_s)
                 if self._filter.add(t0, t_server, t1) is None:
                     self.bad_replies += 1
 

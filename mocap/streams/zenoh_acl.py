@@ -11,6 +11,11 @@ allows only:
 * each vehicle (one user per vehicle): declaring a subscriber on the pose keys (ingress) and
   receiving their samples (egress); ``put`` only on its own keys
   (``<vehicle_prefix>/<vehicle_id>/**``), ingress.
+* the bridge's status (``<prefix>/_bridges/*/status``, :mod:`mocap.bridges.status`): the
+  bridge puts it, vehicles (``aaal mocap-status`` on the companion) read it.
+* the app's clock (``<prefix>/_clock``, :mod:`mocap.streams.clock_sync`): a vehicle declares
+  the queryable and replies; the bridge queries it. Nobody else may answer the bridge's clock
+  query, so a vehicle login cannot move the bridge's capture times unless it is the app.
 
 Anyone without a valid login is refused at the transport (usrpwd); a login used for what its
 policy does not allow (a vehicle publishing a carrier pose) is dropped at the router. Pure: the
@@ -58,7 +63,9 @@ def vehicle_key(vehicle_id: str, vehicle_prefix: str = "aaal/vehicle") -> str:
 def access_control(accounts: RouterAccounts, keys: KeyConfig | None = None,
                    vehicle_prefix: str = "aaal/vehicle") -> dict[str, object]:
     """The ``access_control`` section: deny by default, the bridge and vehicles as above."""
-    poses = (keys or KeyConfig()).all_poses_key()
+    k = keys or KeyConfig()
+    poses = k.all_poses_key()
+    status, clock = f"{k.prefix}/_bridges/*/status", f"{k.prefix}/_clock"
     rules: list[dict[str, object]] = [
         {"id": "bridge-puts-poses", "permission": "allow", "flows": ["ingress"],
          "messages": ["put"], "key_exprs": [poses]},
@@ -68,17 +75,38 @@ def access_control(accounts: RouterAccounts, keys: KeyConfig | None = None,
          "messages": ["declare_subscriber"], "key_exprs": [poses]},
         {"id": "vehicle-receives-poses", "permission": "allow", "flows": ["egress"],
          "messages": ["put"], "key_exprs": [poses]},
+        {"id": "bridge-puts-status", "permission": "allow", "flows": ["ingress"],
+         "messages": ["put"], "key_exprs": [status]},
+        {"id": "bridge-sees-status-subscribers", "permission": "allow", "flows": ["egress"],
+         "messages": ["declare_subscriber"], "key_exprs": [status]},
+        {"id": "vehicle-subscribes-status", "permission": "allow", "flows": ["ingress"],
+         "messages": ["declare_subscriber"], "key_exprs": [status]},
+        {"id": "vehicle-receives-status", "permission": "allow", "flows": ["egress"],
+         "messages": ["put"], "key_exprs": [status]},
+        {"id": "bridge-sends-clock-query", "permission": "allow", "flows": ["ingress"],
+         "messages": ["query"], "key_exprs": [clock]},
+        {"id": "bridge-gets-clock-reply", "permission": "allow", "flows": ["egress"],
+         "messages": ["reply", "declare_queryable"], "key_exprs": [clock]},
+        {"id": "vehicle-serves-clock", "permission": "allow", "flows": ["ingress"],
+         "messages": ["declare_queryable", "reply"], "key_exprs": [clock]},
+        {"id": "vehicle-gets-clock-query", "permission": "allow", "flows": ["egress"],
+         "messages": ["query"], "key_exprs": [clock]},
     ]
     subjects: list[dict[str, object]] = [{"id": "bridge", "usernames": [accounts.bridge_user]}]
     policies: list[dict[str, object]] = [
-        {"rules": ["bridge-puts-poses", "bridge-sees-pose-subscribers"], "subjects": ["bridge"]}]
+        {"rules": ["bridge-puts-poses", "bridge-sees-pose-subscribers", "bridge-puts-status",
+                   "bridge-sees-status-subscribers", "bridge-sends-clock-query",
+                   "bridge-gets-clock-reply"],
+         "subjects": ["bridge"]}]
     for vid, _ in accounts.vehicles:
         rules.append({"id": f"vehicle-{vid}-puts-own", "permission": "allow",
                       "flows": ["ingress"], "messages": ["put"],
                       "key_exprs": [vehicle_key(vid, vehicle_prefix)]})
         subjects.append({"id": f"vehicle-{vid}", "usernames": [vid]})
         policies.append({"rules": ["vehicle-subscribes-poses", "vehicle-receives-poses",
-                                   f"vehicle-{vid}-puts-own"],
+                                   f"vehicle-{vid}-puts-own", "vehicle-subscribes-status",
+                                   "vehicle-receives-status", "vehicle-serves-clock",
+                                   "vehicle-gets-clock-query"],
                          "subjects": [f"vehicle-{vid}"]})
     return {"enabled": True, "default_permission": "deny", "rules": rules,
             "subjects": subjects, "policies": policies}

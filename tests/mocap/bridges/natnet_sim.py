@@ -35,6 +35,8 @@ class NatNetServerSim:
         self.requested_version: tuple[int, ...] = ()
         self.frames_sent = 0
         self.frame_number = 100
+        self.send_times: dict[int, float] | None = None  # frame number → send time, if asked
+        self.motive_latency_ticks = clock_hz // 250       # mid-exposure 4 ms before transmit
         self._models_changed = False
         self._lock = threading.Lock()
         self._stop = threading.Event()
@@ -71,10 +73,15 @@ class NatNetServerSim:
             params = 0x02 if self._models_changed else 0
             self._models_changed = False
         self.frame_number += 1
-        rbs = [(i, *self.pose_of(i, self.frame_number), 0.0005, True) for i in bodies]
+        k = self.frame_number
+        if self.send_times is not None:  # the bench: Motive's "up" axis carries the frame number
+            poses = {i: ((float(i), float(k), 0.0), (0.0, 0.0, 0.0, 1.0)) for i in bodies}
+        else:
+            poses = {i: self.pose_of(i, k) for i in bodies}
+        rbs = [(i, *poses[i], 0.0005, True) for i in bodies]
         t = int(time.monotonic() * self.clock_hz)
         return nb.frame(self.version[:2], rbs, frame_number=self.frame_number,  # type: ignore[arg-type]
-                        mid_exposure=t - self.clock_hz // 250, transmit=t, params=params)
+                        mid_exposure=t - self.motive_latency_ticks, transmit=t, params=params)
 
     def _answer(self, data: bytes, src: tuple[str, int]) -> None:
         if len(data) < 4:
@@ -112,5 +119,8 @@ class NatNetServerSim:
             if now >= t_next:
                 t_next = max(t_next + period, now - period)
                 if self.client is not None:
-                    self.sock.sendto(self._frame(), self.client)
+                    frame = self._frame()
+                    if self.send_times is not None:
+                        self.send_times[self.frame_number] = time.monotonic()
+                    self.sock.sendto(frame, self.client)
                     self.frames_sent += 1

@@ -45,6 +45,14 @@ def test_that_clock_sync_finds_the_app_clock_over_zenoh() -> None:
         est = sync.estimate()
         assert abs(est.offset_s - SHIFT_S) <= est.uncertainty_s + 1e-4
         assert server.answered >= 1 and sync.bad_replies == 0
+        # A second app on another clock answers too: neither is believed.
+        app2 = open_session(loopback_config(connect_ports=[port]))
+        other = ClockServer(app2, clock=lambda: time.monotonic() - 5.0)
+        assert wait_until(lambda: sync.conflicts >= 1 and sync.offset() is None, timeout_s=10)
+        other.close()
+        app2.close()
+        assert wait_until(lambda: sync.offset() is not None, timeout_s=10)
+        assert abs(sync.offset() - SHIFT_S) < 0.05
     finally:
         sync.close()
         server.close()
