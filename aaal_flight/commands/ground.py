@@ -6,7 +6,6 @@ import argparse
 import asyncio
 import dataclasses
 import sys
-import time
 
 from aaal_flight.ground.config import GroundLinkConfig, TlsConfig
 from mocap.base.tomlconf import apply_overrides, build, read_toml
@@ -37,9 +36,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[ty
     p.add_argument("--password-file", help="file holding the operator password; otherwise "
                                            "$AAAL_MQTT_PASSWORD")
     p.add_argument("--tls-ca", help="CA file: connect with TLS")
-    p.add_argument("--seq-start", type=int,
-                   help="first command sequence number (default: wall clock in ms, so a "
-                        "restarted console continues above its previous numbers)")
+    p.add_argument("--seq-start", type=int, default=1,
+                   help="first command sequence number of this console session (default 1: "
+                        "each console draws a new session nonce, so a restart starts afresh)")
     p.add_argument("--every-s", type=float, default=0.5,
                    help="show at most one telemetry line per this many seconds")
     p.add_argument("--linger-s", type=float, default=1.0,
@@ -88,8 +87,7 @@ def run(args: argparse.Namespace) -> int:
     from aaal_flight.ground.reconnect import refused_for_good
 
     cfg = config_from_args(args)
-    first = args.seq_start if args.seq_start else int(time.time() * 1000)
-    core = ConsoleCore(first_seq=first, telemetry_every_s=args.every_s, as_json=args.json)
+    core = ConsoleCore(first_seq=args.seq_start, telemetry_every_s=args.every_s, as_json=args.json)
 
     def out(line: str) -> None:
         print(line, flush=True)

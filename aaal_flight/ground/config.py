@@ -52,6 +52,9 @@ class GroundLinkConfig:
     reconnect_max_s: float = field(default=5.0, metadata=positive())
     kill_confirm_timeout_s: float = field(default=10.0, metadata=positive())
     max_command_bytes: int = field(default=1024, metadata=bounds(16, 65536))
+    # the largest step of a console session's sequence number (one command with seq = 2**53
+    # must not lock the session out)
+    max_seq_jump: int = field(default=1000, metadata=bounds(1, 10**9))
     tls: TlsConfig = field(default_factory=TlsConfig)
 
     def __post_init__(self) -> None:

@@ -13,6 +13,7 @@ import contextlib
 import json
 import math
 import random
+import secrets
 from collections.abc import AsyncIterator, Callable
 from dataclasses import dataclass, field
 from typing import Any
@@ -52,9 +53,13 @@ def _short(payload: bytes, limit: int = 80) -> str:
 
 @dataclass
 class ConsoleCore:
-    """State of one operator session: the next sequence number and a pending kill token."""
+    """State of one operator session: its nonce, the next sequence number, the vehicle's
+    session (learnt from its status and acks: commands are addressed to it) and a pending kill
+    token. A new console is a new session and counts from 1 (the vehicle bounds the jumps)."""
 
     first_seq: int = 1
+    session: str = field(default_factory=lambda: secrets.token_hex(8))
+    vehicle_session: str | None = None
     telemetry_every_s: float = 0.5  # display at most this often (telemetry comes at 10 Hz)
     as_json: bool = False
     quit: bool = False
@@ -90,14 +95,18 @@ class ConsoleCore:
                 return [], ["usage: confirm TOKEN (the token printed with the kill request)"]
             if not link_up:
                 return [], [self._not_sent("kill confirm")]
-            return [command_payload(self._next_seq(), CommandKind.KILL, words[1])], \
+            return [self._command(CommandKind.KILL, words[1])], \
                 [f"> kill confirm (seq {self.seq})"]
         kind = ALIASES.get(word)
         if kind is None or len(words) != 1:
             return [], [f"unknown command {line.strip()!r}; {HELP}"]
         if not link_up:
             return [], [self._not_sent(str(kind))]
-        return [command_payload(self._next_seq(), kind)], [f"> {kind} (seq {self.seq})"]
+        return [self._command(kind)], [f"> {kind} (seq {self.seq})"]
+
+    def _command(self, kind: CommandKind, token: str | None = None) -> dict[str, Any]:
+        return command_payload(self._next_seq(), kind, token, session=self.session,
+                               to=self.vehicle_session)
 
     @staticmethod
     def _not_sent(what: str) -> str:
@@ -144,6 +153,11 @@ class ConsoleCore:
         if leaf == "ack" and doc.get("status") == "confirm" and isinstance(doc.get("token"),
                                                                            str):
             self.kill_token = doc["token"]
+        if leaf in ("ack", "status") and isinstance(doc.get("session"), str):
+            new = doc["session"] != self.vehicle_session and self.vehicle_session is not None
+            self.vehicle_session = doc["session"]
+            if new:  # a restarted vehicle: earlier commands were meant for the one before
+                line += f"\n* vehicle session is now {self.vehicle_session}"
         return [line]
 
     def _format(self, leaf: str, doc: dict[str, Any]) -> str:
@@ -169,6 +183,9 @@ class ConsoleCore:
         if leaf == "status":
             return f"* vehicle {doc.get('vehicle')} {'online' if doc.get('online') else 'OFFLINE'}"
         return f"? {leaf}: {doc}"
+
+
+VEHICLE_STATUS_WAIT_S = 2.0  # at most this long after connecting, for the vehicle's status
 
 
 class NeverConnectedError(Exception):
@@ -334,6 +351,11 @@ async def run_console(cfg: GroundLinkConfig, core: ConsoleCore, lines: AsyncIter
                 f"{cfg.vehicle_id}." + (f" {HELP}" if generation == 1 else ""))
             shower = asyncio.create_task(show(client))
             lost = asyncio.create_task(conn.lost.wait())
+            # Commands are addressed to the vehicle's session, from its retained status: give
+            # it a moment to arrive (a vehicle never seen is told by its stale_session ack).
+            t_wait = loop.time() + VEHICLE_STATUS_WAIT_S
+            while core.vehicle_session is None and loop.time() < t_wait and not shower.done():
+                await asyncio.sleep(0.01)
             current = conn
             first_connect.set()
             try:

@@ -72,9 +72,15 @@ class GroundLink:
         self.cfg = cfg
         self._clock = clock
         self._rng = rng or random.Random()
-        self.validator = CommandValidator(token_source,
+        # This process's session: commands must be addressed to it (``to``), so nothing
+        # captured before a restart is accepted after it; and the MQTT client id is unique
+        # per process, so two processes never kick each other off the broker.
+        self.session = secrets.token_hex(8)
+        self.client_id = f"aaal-vehicle-{cfg.vehicle_id}-{self.session}"
+        self.validator = CommandValidator(token_source, vehicle_session=self.session,
                                           kill_confirm_timeout_s=cfg.kill_confirm_timeout_s,
-                                          max_bytes=cfg.max_command_bytes)
+                                          max_bytes=cfg.max_command_bytes,
+                                          max_seq_jump=cfg.max_seq_jump)
         self.stats = LinkStats()
         self._telemetry: deque[bytes] = deque(maxlen=cfg.telemetry_queue_len)
         # Events and acks share one QoS-1 outbox so they leave in the order they happened.
@@ -165,7 +171,8 @@ class GroundLink:
                     log.info("ground link connected to %s:%d", self.cfg.host, self.cfg.port)
                     await client.subscribe(self.cfg.topic("cmd"), qos=1)
                     await client.publish(self.cfg.topic("status"),
-                                         encode(status_payload(self.cfg.vehicle_id, True)),
+                                         encode(status_payload(self.cfg.vehicle_id, True,
+                                                               self.session)),
                                          qos=1, retain=True)
                     await self._serve(client)
             except aiomqtt.MqttError as exc:
@@ -187,12 +194,13 @@ class GroundLink:
             tls_params = aiomqtt.TLSParameters(ca_certs=cfg.tls.ca_file or None,
                                                certfile=cfg.tls.cert_file or None,
                                                keyfile=cfg.tls.key_file or None)
-        will = aiomqtt.Will(cfg.topic("status"), encode(status_payload(cfg.vehicle_id, False)),
+        will = aiomqtt.Will(cfg.topic("status"),
+                            encode(status_payload(cfg.vehicle_id, False, self.session)),
                             qos=1, retain=True)
         # clean_session: commands queued by the broker while we were away must not be
         # delivered late; the operator sees from the acks what got through.
         return aiomqtt.Client(cfg.host, cfg.port, username=cfg.username or None,
-                              password=password, identifier=f"aaal-vehicle-{cfg.vehicle_id}",
+                              password=password, identifier=self.client_id,
                               clean_session=True, keepalive=cfg.keepalive_s,
                               timeout=cfg.publish_timeout_s, will=will, tls_params=tls_params,
                               tls_insecure=cfg.tls.insecure_skip_hostname_check
@@ -264,7 +272,7 @@ class GroundLink:
         expires_in = None if verdict.expires_t_s is None else verdict.expires_t_s - t
         ack = ack_payload(self.cfg.vehicle_id, t, verdict.status, verdict.reason,
                           detail=verdict.detail, seq=verdict.seq, cmd=verdict.kind,
-                          token=verdict.token, expires_in_s=expires_in)
+                          token=verdict.token, expires_in_s=expires_in, session=self.session)
         self._queue_out(self.cfg.topic("ack"), encode(ack))
         return verdict
 

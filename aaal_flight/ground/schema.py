@@ -51,6 +51,11 @@ class Reason(enum.Enum):
     BAD_SEQ = ("bad_seq", "field 'seq' must be an integer in [1, 2**53]")
     UNKNOWN_COMMAND = ("unknown_command", "field 'cmd' is not a known command")
     BAD_TOKEN = ("bad_token", "field 'token' is only for kill and must be a short string")
+    BAD_SESSION = ("bad_session", "fields 'session' and 'to' must be short hex strings")
+    STALE_SESSION = ("stale_session",
+                     "field 'to' is not this vehicle's session (see its status and acks)")
+    SESSION_ENDED = ("session_ended", "this console session was forgotten; start a new one")
+    SEQ_JUMP = ("seq_jump", "sequence number jumps too far ahead of the session's last one")
     RETAINED = ("retained", "a retained message is not a live command")
     REPLAYED = ("replayed", "this sequence number was already used")
     OUT_OF_ORDER = ("out_of_order", "sequence number is below the last one accepted")
@@ -70,6 +75,8 @@ class Reason(enum.Enum):
 
 MAX_SEQ = 2**53  # the largest integer every JSON reader holds exactly
 MAX_TOKEN_LEN = 64
+# Console and vehicle session nonces: hex, 8..64 characters (secrets.token_hex(8) = 16).
+SESSION_MIN_LEN, SESSION_MAX_LEN = 8, 64
 
 
 def to_jsonable(obj: Any) -> Any:
@@ -120,15 +127,22 @@ def event_payload(vehicle: str, n: int, t_s: float, kind: str, text: str,
             "data": to_jsonable(dict(data or {}))}
 
 
-def status_payload(vehicle: str, online: bool) -> dict[str, Any]:
-    """Retained presence message; the broker publishes the offline one as our last will."""
-    return {"v": SCHEMA_VERSION, "type": "status", "vehicle": vehicle, "online": online}
+def status_payload(vehicle: str, online: bool, session: str | None = None) -> dict[str, Any]:
+    """Retained presence message; the broker publishes the offline one as our last will.
+    ``session`` is the vehicle's session nonce, which commands must carry as ``to``."""
+    out: dict[str, Any] = {"v": SCHEMA_VERSION, "type": "status", "vehicle": vehicle,
+                           "online": online}
+    if session is not None:
+        out["session"] = session
+    return out
 
 
-def command_payload(seq: int, kind: CommandKind | str, token: str | None = None) -> dict[str, Any]:
-    """What the operator console sends."""
+def command_payload(seq: int, kind: CommandKind | str, token: str | None = None, *,
+                    session: str, to: str | None) -> dict[str, Any]:
+    """What the operator console sends: ``seq`` counts within the console's ``session``;
+    ``to`` is the vehicle session it is meant for (null until the console has seen one)."""
     out: dict[str, Any] = {"v": SCHEMA_VERSION, "type": "command", "seq": seq,
-                           "cmd": str(CommandKind(kind))}
+                           "cmd": str(CommandKind(kind)), "session": session, "to": to}
     if token is not None:
         out["token"] = token
     return out
@@ -136,9 +150,12 @@ def command_payload(seq: int, kind: CommandKind | str, token: str | None = None)
 
 def ack_payload(vehicle: str, t_s: float, status: AckStatus, reason: Reason, *, detail: str = "",
                 seq: int | None = None, cmd: CommandKind | None = None,
-                token: str | None = None, expires_in_s: float | None = None) -> dict[str, Any]:
-    """The answer to one command; ``seq``/``cmd`` are null when the payload did not carry them."""
+                token: str | None = None, expires_in_s: float | None = None,
+                session: str | None = None) -> dict[str, Any]:
+    """The answer to one command; ``seq``/``cmd`` are null when the payload did not carry them.
+    ``session`` is the vehicle's session nonce (so a console learns it from any ack)."""
     out: dict[str, Any] = {"v": SCHEMA_VERSION, "type": "ack", "vehicle": vehicle,
+                           "session": session,
                            "t_s": to_jsonable(t_s), "seq": seq,
                            "cmd": None if cmd is None else str(cmd), "status": str(status),
                            "reason": reason.code, "detail": detail or reason.message}

@@ -1,11 +1,20 @@
 """Checking the operator's commands: schema, sequence, replay and the kill confirmation.
 
 Pure: no I/O, no clock. The link hands each received payload with the app time it arrived
-and gets a :class:`Verdict` back, which becomes the ack. Sequence numbers must increase
-strictly (gaps are allowed, so an operator console that restarts continues from a larger
-number, e.g. one taken from its wall clock); a repeated number is a replay, a smaller unseen
-one is out of order. Any command that passed the schema spends its number, accepted or not,
-so a captured message cannot be replayed later.
+and gets a :class:`Verdict` back, which becomes the ack.
+
+Sessions. Each command names the console's ``session`` (a nonce drawn when the console starts)
+and the vehicle session it is ``to`` (the nonce this validator was made with, published in the
+vehicle's status and every ack). A command to another vehicle session is refused
+(``stale_session``): after a restart of the vehicle, nothing captured before it is accepted
+again, although its replay memory is gone. Sequence numbers count within one console session:
+they must increase strictly, with gaps of at most ``max_seq_jump``, so one command with
+seq = 2⁵³ cannot lock the session out (it is refused as ``seq_jump`` and spends nothing); a
+restarted console draws a new session and starts again from 1. A repeated number is a replay,
+a smaller unseen one is out of order. Any command that passed these checks spends its number,
+accepted or not, so a captured message cannot be replayed later. At most ``max_sessions``
+console sessions are kept; the least recently used one is then forgotten and its later
+commands are refused (``session_ended``), never judged afresh.
 
 Kill is two-step: ``kill`` without a token is answered ``confirm`` with a fresh single-use
 token; ``kill`` with that token before ``kill_confirm_timeout_s`` is accepted. A wrong or late
@@ -16,7 +25,7 @@ from __future__ import annotations
 
 import hmac
 import json
-from collections import deque
+from collections import OrderedDict, deque
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
@@ -25,12 +34,28 @@ from aaal_flight.ground.schema import (
     MAX_SEQ,
     MAX_TOKEN_LEN,
     SCHEMA_VERSION,
+    SESSION_MAX_LEN,
+    SESSION_MIN_LEN,
     AckStatus,
     CommandKind,
     Reason,
 )
 
-COMMAND_KEYS = frozenset({"v", "type", "seq", "cmd", "token"})
+COMMAND_KEYS = frozenset({"v", "type", "seq", "cmd", "token", "session", "to"})
+_HEX = frozenset("0123456789abcdef")
+
+
+def _is_session(x: Any) -> bool:
+    return isinstance(x, str) and SESSION_MIN_LEN <= len(x) <= SESSION_MAX_LEN and \
+        _HEX.issuperset(x)
+
+
+@dataclass
+class _Session:
+    """One console session's numbers: the last spent and the recent ones (replays)."""
+
+    last_seq: int = 0
+    seen: deque[int] | None = None
 
 
 @dataclass(frozen=True)
@@ -98,47 +123,68 @@ class CommandValidator:
     ``secrets.token_hex``-based one; tests pass a deterministic one).
     """
 
-    def __init__(self, token_source: Callable[[], str], *, kill_confirm_timeout_s: float = 10.0,
-                 max_bytes: int = 1024, replay_window: int = 1024) -> None:
+    def __init__(self, token_source: Callable[[], str], *, vehicle_session: str,
+                 kill_confirm_timeout_s: float = 10.0, max_bytes: int = 1024,
+                 replay_window: int = 1024, max_seq_jump: int = 1000,
+                 max_sessions: int = 64) -> None:
+        if not _is_session(vehicle_session):
+            raise ValueError(f"vehicle_session {vehicle_session!r} must be 8..64 hex digits")
+        self.vehicle_session = vehicle_session
         self._token_source = token_source
         self._kill_timeout_s = kill_confirm_timeout_s
         self._max_bytes = max_bytes
-        self._last_seq = 0
-        self._seen: deque[int] = deque(maxlen=replay_window)
-        self._seen_set: set[int] = set()
+        self._replay_window = replay_window
+        self._max_jump = max_seq_jump
+        self._max_sessions = max_sessions
+        self._sessions: OrderedDict[str, _Session] = OrderedDict()
+        self._ended: deque[str] = deque(maxlen=16 * max_sessions)
         self._pending_kill: tuple[str, float] | None = None  # (token, expires at t_s)
 
-    @property
-    def last_seq(self) -> int:
-        """The largest sequence number spent so far (0 before any)."""
-        return self._last_seq
+    def last_seq(self, session: str) -> int:
+        """The largest sequence number spent in console ``session`` (0 before any)."""
+        s = self._sessions.get(session)
+        return 0 if s is None else s.last_seq
 
     def check(self, payload: bytes, t_s: float, *, retained: bool = False) -> Verdict:
         """Judge one payload received at app time ``t_s``; never raises."""
         try:
-            seq, kind, token = self._parse(payload)
+            seq, kind, token, session, to = self._parse(payload)
         except _Malformed as exc:
             return Verdict(AckStatus.REFUSED, exc.reason, exc.detail, seq=exc.seq, t_s=t_s)
+
+        def refuse(reason: Reason, detail: str = "") -> Verdict:
+            return Verdict(AckStatus.REFUSED, reason, detail, seq=seq, kind=kind, t_s=t_s)
+
         if retained:
             # A retained command would be replayed by the broker on every reconnect.
-            return Verdict(AckStatus.REFUSED, Reason.RETAINED, seq=seq, kind=kind, t_s=t_s)
-        if seq in self._seen_set:
-            return Verdict(AckStatus.REFUSED, Reason.REPLAYED, f"seq {seq} was already used",
-                           seq=seq, kind=kind, t_s=t_s)
-        if seq <= self._last_seq:
-            return Verdict(AckStatus.REFUSED, Reason.OUT_OF_ORDER,
-                           f"seq {seq} <= last {self._last_seq}", seq=seq, kind=kind, t_s=t_s)
-        self._spend(seq)
+            return refuse(Reason.RETAINED)
+        if to != self.vehicle_session:
+            return refuse(Reason.STALE_SESSION, f"this vehicle's session is "
+                                                f"{self.vehicle_session}")
+        if session in self._ended:
+            return refuse(Reason.SESSION_ENDED)
+        s = self._sessions.get(session) or _Session(seen=deque(maxlen=self._replay_window))
+        assert s.seen is not None
+        if seq in s.seen:
+            return refuse(Reason.REPLAYED, f"seq {seq} was already used")
+        if seq <= s.last_seq:
+            return refuse(Reason.OUT_OF_ORDER, f"seq {seq} <= last {s.last_seq}")
+        if seq > s.last_seq + self._max_jump:
+            return refuse(Reason.SEQ_JUMP, f"seq {seq} > last {s.last_seq} + {self._max_jump}")
+        self._spend(session, s, seq)
         if kind is CommandKind.KILL:
             return self._kill(seq, token, t_s)
         return Verdict(AckStatus.ACCEPTED, Reason.OK, seq=seq, kind=kind, t_s=t_s)
 
-    def _spend(self, seq: int) -> None:
-        if len(self._seen) == self._seen.maxlen:
-            self._seen_set.discard(self._seen[0])
-        self._seen.append(seq)
-        self._seen_set.add(seq)
-        self._last_seq = seq
+    def _spend(self, session: str, s: _Session, seq: int) -> None:
+        assert s.seen is not None
+        s.seen.append(seq)
+        s.last_seq = seq
+        self._sessions[session] = s
+        self._sessions.move_to_end(session)
+        while len(self._sessions) > self._max_sessions:
+            old, _ = self._sessions.popitem(last=False)
+            self._ended.append(old)
 
     def _kill(self, seq: int, token: str | None, t_s: float) -> Verdict:
         kind = CommandKind.KILL
@@ -160,7 +206,7 @@ class CommandValidator:
             return Verdict(AckStatus.REFUSED, Reason.TOKEN_MISMATCH, seq=seq, kind=kind, t_s=t_s)
         return Verdict(AckStatus.ACCEPTED, Reason.OK, seq=seq, kind=kind, t_s=t_s)
 
-    def _parse(self, payload: bytes) -> tuple[int, CommandKind, str | None]:
+    def _parse(self, payload: bytes) -> tuple[int, CommandKind, str | None, str, str | None]:
         if not isinstance(payload, bytes | bytearray):
             raise _Malformed(Reason.NOT_JSON, f"payload is a {type(payload).__name__}")
         if len(payload) > self._max_bytes:
@@ -196,4 +242,7 @@ class CommandValidator:
             if (kind is not CommandKind.KILL or not isinstance(token, str)
                     or not 1 <= len(token) <= MAX_TOKEN_LEN):
                 raise _Malformed(Reason.BAD_TOKEN, "", seq)
-        return seq, kind, token
+        session, to = doc.get("session"), doc.get("to")
+        if not _is_session(session) or not (to is None or _is_session(to)):
+            raise _Malformed(Reason.BAD_SESSION, "", seq)
+        return seq, kind, token, session, to

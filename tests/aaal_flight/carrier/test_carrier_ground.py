@@ -20,6 +20,8 @@ from sim_stub.world import running_stub
 from tests.aaal_flight.ground.conftest import Broker, broker  # noqa: F401 - the fixture
 from tests.aaal_flight.ground.test_link_broker import operator
 
+OP = "0a" * 8  # the test operator's console session
+
 CIRCLE = CarrierConfig(kind="circle", center_enu_m=(0.0, 0.0, 1.5), radius_m=1.0,
                        omega_rad_s=0.6, ramp_s=2.0)
 
@@ -36,12 +38,12 @@ async def test_that_the_operator_starts_and_aborts_the_carrier(broker: Broker): 
         assert carrier.sim.mode is FlightMode.OFFBOARD
         assert abs(carrier.sim.state.p_enu_m[0] - 1.0) < 0.15
         assert not any(d["kind"] == "flying" for d in op.got["event"])
-        await op.send(command_payload(1, "start_landing"))
+        await op.send(command_payload(1, "start_landing", session=OP, to=None))
         flying = await op.wait_for("event", lambda d: d["kind"] == "flying", timeout_s=5.0)
         assert flying["t_s"] > ready["t_s"]
         await op.wait_for("telemetry", lambda d: d["state"].get("phase") == "flying"
                           and (d["state"].get("omega_rad_s") or 0) > 0.1, timeout_s=5.0)
-        await op.send(command_payload(2, "abort"))
+        await op.send(command_payload(2, "abort", session=OP, to=None))
         res = await asyncio.wait_for(flight, 10.0)
         assert res.outcome == "aborted" and "abort" in res.reason
         assert carrier.sim.mode is FlightMode.HOLD and carrier.sim.armed

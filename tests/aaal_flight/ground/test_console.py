@@ -37,14 +37,27 @@ def test_that_typed_words_become_commands_with_increasing_seq() -> None:
 
 
 def test_that_confirm_sends_kill_with_the_token_and_bad_input_sends_nothing() -> None:
-    core = ConsoleCore(first_seq=1)
+    core = ConsoleCore(first_seq=1, session="0b" * 8)
     payloads, _ = core.handle_line("confirm c0ffee")
     assert payloads == [{"v": 1, "type": "command", "seq": 1, "cmd": "kill",
-                         "token": "c0ffee"}]
+                         "token": "c0ffee", "session": "0b" * 8, "to": None}]
     for line in ("", "fly", "hold now", "confirm", "KILL me"):
         assert core.handle_line(line)[0] == [], line
     assert core.seq == 1
     assert core.handle_line("quit") == ([], ["bye"]) and core.quit
+
+
+def test_that_commands_go_to_the_vehicle_session_last_seen_and_a_restart_is_told() -> None:
+    core = ConsoleCore()
+    other = ConsoleCore()
+    assert core.session != other.session  # each console is its own session
+    core.handle_message("status", encode({"v": 1, "type": "status", "vehicle": "f",
+                                          "online": True, "session": "aa" * 8}))
+    assert core.handle_line("hold")[0][0]["to"] == "aa" * 8
+    lines = core.handle_message("status", encode({"v": 1, "type": "status", "vehicle": "f",
+                                                  "online": True, "session": "bb" * 8}))
+    assert "session is now" in lines[-1]
+    assert core.handle_line("land")[0][0]["to"] == "bb" * 8
 
 
 def test_that_messages_render_and_telemetry_is_thinned() -> None:

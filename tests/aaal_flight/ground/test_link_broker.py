@@ -16,6 +16,8 @@ from aaal_flight.ground.schema import CommandKind, command_payload, encode
 
 from .conftest import PASSWORDS, Broker
 
+OP = "0a" * 8  # the test operator's console session
+
 Doc = dict[str, Any]
 
 
@@ -45,7 +47,18 @@ class Operator:
                 await self._changed.wait()
         return await asyncio.wait_for(scan(), timeout_s)
 
+    @property
+    def vehicle_session(self) -> str | None:
+        """The vehicle session of the latest status or ack seen (commands are sent to it)."""
+        docs = [d for leaf in ("status", "ack") for d in self.got.get(leaf, [])
+                if d.get("session")]
+        return docs[-1]["session"] if docs else None
+
     async def send(self, payload: Doc | bytes) -> None:
+        if isinstance(payload, dict) and payload.get("to", "unset") is None:
+            if self.vehicle_session is None:  # the retained status comes on subscribing
+                await self.wait_for("status", lambda d: bool(d.get("session")))
+            payload = {**payload, "to": self.vehicle_session}
         raw = payload if isinstance(payload, bytes) else encode(payload)
         await self.client.publish(f"{self.prefix}/cmd", raw, qos=1)
 
@@ -111,12 +124,12 @@ async def test_that_every_command_round_trips_with_an_ack(broker: Broker) -> Non
         seq = 100
         for kind in CommandKind:
             seq += 1
-            await op.send(command_payload(seq, kind))
+            await op.send(command_payload(seq, kind, session=OP, to=None))
             ack = await op.wait_for("ack", lambda d, s=seq: d["seq"] == s)
             if kind is CommandKind.KILL:
                 assert ack["status"] == "confirm" and ack["token"] == "abcd1234"
                 seq += 1
-                await op.send(command_payload(seq, kind, ack["token"]))
+                await op.send(command_payload(seq, kind, ack["token"], session=OP, to=None))
                 ack = await op.wait_for("ack", lambda d, s=seq: d["seq"] == s)
             assert (ack["status"], ack["cmd"]) == ("accepted", kind.value), ack
         received = link.take_commands()
@@ -130,10 +143,10 @@ async def test_that_malformed_and_replayed_commands_are_refused_and_the_link_liv
     async with operator(broker) as op, running(link):
         await until(lambda: link.connected)
         await op.send(b"\x00garbage{")
-        await op.send(command_payload(5, "hold"))
-        await op.send(command_payload(5, "hold"))  # replay
-        await op.send(command_payload(4, "land"))  # out of order
-        await op.send(command_payload(6, "land"))
+        await op.send(command_payload(5, "hold", session=OP, to=None))
+        await op.send(command_payload(5, "hold", session=OP, to=None))  # replay
+        await op.send(command_payload(4, "land", session=OP, to=None))  # out of order
+        await op.send(command_payload(6, "land", session=OP, to=None))
         last = await op.wait_for("ack", lambda d: d["seq"] == 6)
         await op.wait_for("event", lambda d: d["data"].get("reason") == "out_of_order")
     reasons = [(a["seq"], a["status"], a["reason"]) for a in op.got["ack"]]
@@ -161,9 +174,11 @@ async def test_that_only_the_operator_account_can_command(broker: Broker) -> Non
             async with aiomqtt.Client(broker.host, broker.port, username=user,
                                       password=PASSWORDS[user]) as other:
                 # The broker accepts the PUBLISH (MQTT 3.1.1 has no way to say no) and drops it.
-                await other.publish("aaal/test1/cmd", encode(command_payload(seq, "kill")),
+                await other.publish("aaal/test1/cmd",
+                                    encode(command_payload(seq, "kill", session=OP, to=None)),
                                     qos=1)
-        await op.send(command_payload(70, "hold"))  # the operator's goes through
+        # the operator's goes through
+        await op.send(command_payload(70, "hold", session=OP, to=None))
         await op.wait_for("ack", lambda d: d["seq"] == 70)
     assert [a["seq"] for a in op.got["ack"]] == [70]
     assert [c.seq for c in link.take_commands()] == [70]

@@ -45,8 +45,8 @@ def test_that_events_drop_the_oldest_and_count_it() -> None:
 
 def test_that_a_full_command_queue_refuses_with_busy_and_an_event() -> None:
     link = GroundLink(GroundLinkConfig(command_queue_len=1), clock=lambda: 5.0)
-    first = link.handle_command_payload(encode(command_payload(1, "hold")))
-    second = link.handle_command_payload(encode(command_payload(2, "land")))
+    first, second = (link.handle_command_payload(encode(command_payload(
+        seq, kind, session="cd" * 8, to=link.session))) for seq, kind in ((1, "hold"), (2, "land")))
     assert first.accepted and not second.accepted and second.reason.code == "busy"
     outbox = [(topic.rsplit("/", 1)[-1], json.loads(p)) for topic, p in link._outbox]
     assert [(leaf, d.get("status") or d.get("kind")) for leaf, d in outbox] == [

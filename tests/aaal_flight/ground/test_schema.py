@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import re
 from pathlib import Path
 from typing import Any
 
@@ -14,7 +15,7 @@ from aaal_flight.ground.link import GroundLink, LinkStats
 from aaal_flight.ground.schema import CommandKind, Reason, command_payload, encode
 from aaal_flight.ground.validator import CommandValidator
 
-from .test_validator import mutated_commands
+from .test_validator import CS, VS, mutated_commands, semantic_refusal
 
 SCHEMA = json.loads((Path(__file__).resolve().parents[3] / "docs" /
                      "ground-link-schema.json").read_text())
@@ -53,6 +54,8 @@ def errors(node: dict[str, Any], x: Any, path: str = "$") -> list[str]:
     if isinstance(x, str):
         if len(x) < node.get("minLength", 0) or len(x) > node.get("maxLength", 1 << 30):
             out.append(f"{path}: bad length")
+        if "pattern" in node and re.search(node["pattern"], x) is None:
+            out.append(f"{path}: does not match {node['pattern']}")
     if isinstance(x, list):
         if len(x) < node.get("minItems", 0) or len(x) > node.get("maxItems", 1 << 30):
             out.append(f"{path}: bad item count")
@@ -73,12 +76,13 @@ def errors(node: dict[str, Any], x: Any, path: str = "$") -> list[str]:
 
 
 def test_that_the_checker_itself_rejects_what_it_should() -> None:
-    good = command_payload(1, "hold")
+    good = command_payload(1, "hold", session=CS, to=VS)
     assert errors(SCHEMA, good) == []
     assert errors(SCHEMA, {**good, "seq": 0}) and errors(SCHEMA, {**good, "cmd": "x"})
     assert errors(SCHEMA, {k: v for k, v in good.items() if k != "seq"})
     assert errors(SCHEMA, {**good, "token": "abc"})  # a token only goes with kill
-    assert errors(SCHEMA, command_payload(2, "kill", "abc")) == []
+    assert errors(SCHEMA, command_payload(2, "kill", "abc", session=CS, to=VS)) == []
+    assert errors(SCHEMA, {**good, "session": "XY" * 8})
 
 
 def test_that_enums_match_the_code() -> None:
@@ -94,14 +98,17 @@ def test_that_every_payload_the_vehicle_sends_validates() -> None:
     link.publish_telemetry({"q": 1, "e_p_m": [0.1, float("nan"), 2.0], "px4_mode": "OFFBOARD",
                             "armed": True, "battery_v": 15.9, "custom": {"x": 1}}, t_s=1.0)
     link.publish_event("abort", "geofence", {"margin_m": -0.2}, t_s=2.0)
-    for raw in (encode(command_payload(1, "hold")), b"{", encode(command_payload(1, "land")),
-                encode(command_payload(2, "kill")), encode(command_payload(3, "kill", "feed"))):
+    for seq, kind, token in ((1, "hold", None), (0, "", None), (1, "land", None),
+                             (2, "kill", None), (3, "kill", "feed")):
+        raw = encode(command_payload(seq, kind, token, session=CS, to=link.session)) if kind \
+            else b"{"
         link.handle_command_payload(raw)
     payloads = [json.loads(p) for p in link._telemetry] + [json.loads(p) for _, p in
                                                             link._outbox]
     kinds = {p["type"] for p in payloads}
     assert kinds == {"telemetry", "event", "ack"}
     statuses = {p["status"] for p in payloads if p["type"] == "ack"}
+    assert all(p["session"] == link.session for p in payloads if p["type"] == "ack")
     assert statuses == {"accepted", "refused", "confirm"}
     for p in payloads:
         assert errors(SCHEMA["$defs"][p["type"]], p) == [], p
@@ -111,8 +118,9 @@ def test_that_every_payload_the_vehicle_sends_validates() -> None:
 @settings(max_examples=300, deadline=None)
 @given(doc=mutated_commands)
 def test_that_the_validator_refuses_exactly_what_the_schema_refuses(doc: dict[str, Any]) -> None:
-    verdict = CommandValidator(lambda: "t").check(json.dumps(doc).encode(), 0.0)
+    verdict = CommandValidator(lambda: "t", vehicle_session=VS).check(json.dumps(doc).encode(),
+                                                                       0.0)
     schema_ok = errors(SCHEMA["$defs"]["command"], doc) == []
     # Past the schema, a valid kill with a token is refused for having no pending kill.
     assert schema_ok == (verdict.accepted or verdict.status.value == "confirm"
-                         or verdict.reason is Reason.NO_KILL_PENDING), (doc, verdict)
+                         or semantic_refusal(doc, verdict)), (doc, verdict)

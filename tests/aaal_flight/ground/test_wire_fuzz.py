@@ -16,6 +16,8 @@ from .conftest import Broker
 from .test_link_broker import operator, running, until
 from .test_validator import _is_valid_command, json_values, mutated_commands
 
+OP = "0a" * 8  # the test operator's console session
+
 malformed = (st.binary(max_size=200)
              | (mutated_commands | json_values).filter(lambda d: not _is_valid_command(d))
              .map(lambda d: json.dumps(d).encode()))
@@ -32,8 +34,9 @@ def test_that_generated_malformed_payloads_over_mqtt_are_all_refused(
             await until(lambda: link.connected)
             for raw in payloads:
                 await op.send(raw)
-            await op.send(command_payload(10**12, "hold"))  # a good one after the storm
-            await op.wait_for("ack", lambda d: d["seq"] == 10**12, timeout_s=10)
+            # a good one after the storm
+            await op.send(command_payload(1, "hold", session=OP, to=None))
+            await op.wait_for("ack", lambda d: d["seq"] == 1, timeout_s=10)
             return op.got["ack"], [c.seq for c in link.take_commands()]
 
     acks, taken = asyncio.run(scenario())
@@ -41,4 +44,4 @@ def test_that_generated_malformed_payloads_over_mqtt_are_all_refused(
     bad = acks[:-1]
     assert len(bad) == len(payloads)
     assert all(a["status"] == "refused" for a in bad), [a for a in bad if a["status"] != "refused"]
-    assert acks[-1]["status"] == "accepted" and taken == [10**12]
+    assert acks[-1]["status"] == "accepted" and taken == [1]
