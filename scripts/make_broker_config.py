@@ -5,6 +5,12 @@ Writes into --out: mosquitto.conf, passwd (PBKDF2-SHA512 hashes, mode 0600), acl
 password file per account (operator.password, vehicle.password, mode 0600) for the
 ``ground.password_file`` setting of the vehicle and the ``--password-file`` of ``aaal ground``.
 Run the broker with ``mosquitto -c OUT/mosquitto.conf``.
+
+With TLS the plaintext listener is on loopback only (for tools on the broker's own machine): the
+operator's password never crosses the arena network in clear. --bind is the arena interface's
+address; all interfaces (0.0.0.0) are refused. --username-as-clientid makes every client id the
+login's name, so no login can take the vehicle's id and kick it off the broker (each process
+then needs its own login).
 """
 
 from __future__ import annotations
@@ -24,9 +30,13 @@ def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="make_broker_config.py", description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--out", required=True, help="directory to write (created if missing)")
-    p.add_argument("--port", type=int, default=1883, help="plain MQTT listener port")
-    p.add_argument("--bind", default="0.0.0.0",
-                   help="address to listen on (arena network interface; default all)")
+    p.add_argument("--port", type=int, default=1883,
+                   help="plain MQTT listener port (on loopback only when TLS is given)")
+    p.add_argument("--bind", default="127.0.0.1",
+                   help="the arena network interface's address to listen on (default "
+                        "127.0.0.1; never 0.0.0.0)")
+    p.add_argument("--username-as-clientid", action="store_true",
+                   help="client id = login name: no login can take the vehicle's id")
     p.add_argument("--topic-prefix", default="aaal")
     p.add_argument("--vehicle-id", default="+",
                    help="restrict the ACL to one vehicle id (default: any)")
@@ -53,9 +63,13 @@ def main(argv: list[str] | None = None) -> int:
                     str(Path(args.tls_key).resolve()), args.tls_port)
            if all(tls_given) else None)
     accounts = Accounts.fresh(args.operator_user, args.vehicle_user)
-    files = write_broker_config(out, accounts, port=args.port, bind_address=args.bind,
-                                topic_prefix=args.topic_prefix, vehicle_id=args.vehicle_id,
-                                tls=tls)
+    try:
+        files = write_broker_config(out, accounts, port=args.port, bind_address=args.bind,
+                                    topic_prefix=args.topic_prefix, vehicle_id=args.vehicle_id,
+                                    tls=tls, username_as_clientid=args.username_as_clientid)
+    except ValueError as exc:
+        print(f"make_broker_config.py: {exc}", file=sys.stderr)
+        return 2
     secrets_written = {}
     for role, password in (("operator", accounts.operator_password),
                            ("vehicle", accounts.vehicle_password)):
@@ -70,7 +84,8 @@ def main(argv: list[str] | None = None) -> int:
               "vehicle_user": accounts.vehicle_user,
               "operator_password_file": secrets_written["operator"],
               "vehicle_password_file": secrets_written["vehicle"],
-              "tls": tls is not None}
+              "tls": tls is not None,
+              "plaintext_listener": f"{'127.0.0.1' if tls else args.bind}:{args.port}"}
     if args.json:
         print(json.dumps(report, indent=2))
     else:

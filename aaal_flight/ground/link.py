@@ -73,10 +73,11 @@ class GroundLink:
         self._clock = clock
         self._rng = rng or random.Random()
         # This process's session: commands must be addressed to it (``to``), so nothing
-        # captured before a restart is accepted after it; and the MQTT client id is unique
-        # per process, so two processes never kick each other off the broker.
+        # captured before a restart is accepted after it. The MQTT client id is unique per
+        # process and secret (never published, unlike the session): a login that knows
+        # another client's id can take it over and kick it off the broker (MQTT takeover).
         self.session = secrets.token_hex(8)
-        self.client_id = f"aaal-vehicle-{cfg.vehicle_id}-{self.session}"
+        self.client_id = f"aaal-vehicle-{cfg.vehicle_id}-{secrets.token_hex(8)}"
         self.validator = CommandValidator(token_source, vehicle_session=self.session,
                                           kill_confirm_timeout_s=cfg.kill_confirm_timeout_s,
                                           max_bytes=cfg.max_command_bytes,

@@ -98,11 +98,26 @@ class TlsFiles:
     port: int = 8883
 
 
+LOOPBACK = "127.0.0.1"
+
+
 def broker_conf_text(*, port: int, password_file: str, acl_file: str,
                      bind_address: str = "127.0.0.1", tls: TlsFiles | None = None,
-                     run_as_user: str | None = None, log_dest: str = "stderr") -> str:
+                     run_as_user: str | None = None, log_dest: str = "stderr",
+                     username_as_clientid: bool = False) -> str:
     """A complete mosquitto.conf; paths should be absolute (mosquitto resolves them from its
-    working directory, not from the config file)."""
+    working directory, not from the config file).
+
+    With ``tls`` the TLS listener is on ``bind_address`` and the plaintext one only on
+    loopback: a password must never cross the arena network in clear. ``bind_address`` is never
+    all interfaces (``0.0.0.0``, ``::``): name the arena interface's address.
+
+    ``username_as_clientid`` makes the broker replace every client id by the login's name
+    (mosquitto's ``use_username_as_clientid``), so no login can take another's id and kick it
+    off (MQTT's session takeover); each concurrent process then needs its own login."""
+    if bind_address in ("0.0.0.0", "::", ""):
+        raise ValueError(f"bind_address {bind_address!r}: listen on the arena interface's "
+                         "address, not on all interfaces")
     lines = [
         "# aaal ground-link broker (written by scripts/make_broker_config.py)",
         "per_listener_settings false",
@@ -119,11 +134,14 @@ def broker_conf_text(*, port: int, password_file: str, acl_file: str,
     ]
     if run_as_user:
         lines.append(f"user {run_as_user}")
-    lines.append(f"listener {port} {bind_address}")
+    # A listener option written before the first ``listener`` line would open mosquitto's
+    # default listener (port 1883, all interfaces): each goes after its listener.
+    per_listener = ["use_username_as_clientid true"] if username_as_clientid else []
+    lines += [f"listener {port} {LOOPBACK if tls is not None else bind_address}", *per_listener]
     if tls is not None:
         lines += [f"listener {tls.port} {bind_address}", f"cafile {tls.cafile}",
                   f"certfile {tls.certfile}", f"keyfile {tls.keyfile}",
-                  "tls_version tlsv1.2"]
+                  "tls_version tlsv1.2", *per_listener]
     return "\n".join(lines) + "\n"
 
 
@@ -137,7 +155,8 @@ class BrokerFiles:
 def write_broker_config(out_dir: str | Path, accounts: Accounts, *, port: int = 1883,
                         bind_address: str = "127.0.0.1", topic_prefix: str = "aaal",
                         vehicle_id: str = "+", tls: TlsFiles | None = None,
-                        run_as_user: str | None = None) -> BrokerFiles:
+                        run_as_user: str | None = None,
+                        username_as_clientid: bool = False) -> BrokerFiles:
     """Write ``mosquitto.conf``, ``passwd`` and ``acl`` into ``out_dir`` (passwd mode 0600)."""
     out = Path(out_dir).resolve()
     out.mkdir(parents=True, exist_ok=True)
@@ -148,7 +167,8 @@ def write_broker_config(out_dir: str | Path, accounts: Accounts, *, port: int = 
     files.conf.write_text(broker_conf_text(port=port, password_file=str(files.password_file),
                                            acl_file=str(files.acl_file),
                                            bind_address=bind_address, tls=tls,
-                                           run_as_user=run_as_user))
+                                           run_as_user=run_as_user,
+                                           username_as_clientid=username_as_clientid))
     return files
 
 

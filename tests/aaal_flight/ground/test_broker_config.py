@@ -103,7 +103,7 @@ def _make_certs(d: Path) -> TlsFiles:
         "-days", "2", "-subj", "/CN=aaal test CA")
     ssl("req", "-newkey", "rsa:2048", "-nodes", "-keyout", "server.key", "-out", "server.csr",
         "-subj", "/CN=127.0.0.1")
-    (d / "san.ext").write_text("subjectAltName=IP:127.0.0.1\n")
+    (d / "san.ext").write_text("subjectAltName=IP:127.0.0.1,IP:127.0.0.2\n")
     ssl("x509", "-req", "-in", "server.csr", "-CA", "ca.crt", "-CAkey", "ca.key",
         "-CAcreateserial", "-out", "server.crt", "-days", "2", "-extfile", "san.ext")
     return TlsFiles(str(d / "ca.crt"), str(d / "server.crt"), str(d / "server.key"),
@@ -141,3 +141,64 @@ async def test_that_the_link_works_over_tls_when_configured(tmp_path: Path) -> N
             assert not plain.connected
     finally:
         stop_broker(proc)
+
+
+def test_that_no_listener_binds_all_interfaces() -> None:
+    # Before, make_broker_config.py bound 0.0.0.0 by default.
+    with pytest.raises(ValueError, match="not on all interfaces"):
+        broker_conf_text(port=1883, password_file="/p", acl_file="/a", bind_address="0.0.0.0")
+    res = subprocess.run([sys.executable, str(SCRIPT), "--help"], capture_output=True,
+                         text=True, check=True)
+    assert "default 127.0.0.1" in " ".join(res.stdout.split())
+
+
+@pytest.mark.skipif(shutil.which("openssl") is None, reason="needs the openssl tool")
+async def test_that_with_tls_the_plaintext_listener_is_on_loopback_only(tmp_path: Path) -> None:
+    # The arena interface is played by 127.0.0.2 (a loopback address that is not 127.0.0.1).
+    # Before, the plaintext listener was on the arena interface too: passwords in clear.
+    tls = _make_certs(tmp_path)
+    acc = Accounts("operator", "op", "vehicle", "veh")
+    plain_port = free_port()
+    files = write_broker_config(tmp_path / "b", acc, port=plain_port, bind_address="127.0.0.2",
+                                tls=tls, run_as_user=local_broker_user())
+    conf = files.conf.read_text()
+    assert f"listener {plain_port} 127.0.0.1\n" in conf
+    assert f"listener {tls.port} 127.0.0.2\n" in conf
+    proc = start_broker(files.conf, host="127.0.0.2", port=tls.port, log_path=tmp_path / "log")
+    try:
+        with pytest.raises(aiomqtt.MqttError):
+            async with aiomqtt.Client("127.0.0.2", plain_port, username="operator",
+                                      password="op", timeout=2):
+                pass
+        async with aiomqtt.Client("127.0.0.1", plain_port, username="operator", password="op"):
+            pass  # tools on the broker's own machine still reach it
+        async with aiomqtt.Client("127.0.0.2", tls.port, username="operator", password="op",
+                                  tls_params=aiomqtt.TLSParameters(ca_certs=tls.cafile)):
+            pass
+    finally:
+        stop_broker(proc)
+
+
+async def test_that_username_as_clientid_stops_any_login_taking_the_vehicles_id(
+        tmp_path: Path) -> None:
+    acc = Accounts("operator", "op", "vehicle", "veh")
+    port = free_port()
+    files = write_broker_config(tmp_path / "b", acc, port=port, username_as_clientid=True,
+                                run_as_user=local_broker_user())
+    proc = start_broker(files.conf, port=port, log_path=tmp_path / "log")
+    try:
+        (tmp_path / "veh.pw").write_text("veh\n")
+        link = GroundLink(GroundLinkConfig(port=port, vehicle_id="t",
+                                           password_file=str(tmp_path / "veh.pw"),
+                                           reconnect_min_s=0.05, reconnect_max_s=0.2))
+        async with running(link):
+            await until(lambda: link.connected)
+            for _ in range(5):  # a valid operator login that somehow knows the vehicle's id
+                async with aiomqtt.Client("127.0.0.1", port, username="operator",
+                                          password="op", identifier=link.client_id):
+                    await asyncio.sleep(0.1)
+            await asyncio.sleep(0.3)
+            assert link.connected and link.stats.connects == 1
+    finally:
+        stop_broker(proc)
+

@@ -241,3 +241,22 @@ async def test_that_a_killed_broker_does_not_stop_a_100hz_loop_and_the_link_come
     assert tel["link"]["connects"] >= 2
     # What was sent before the kill reached the operator.
     assert any(d["state"]["z_m"] > 1.2 for d in op.got["telemetry"])
+
+
+async def test_that_a_login_using_the_old_fixed_client_id_no_longer_kicks_the_vehicle(
+        broker: Broker) -> None:
+    # Before, the vehicle's client id was fixed (aaal-vehicle-<id>): any valid login using it
+    # kicked the vehicle off the broker, 5 times in 1.5 s.
+    link = GroundLink(broker.link_config())
+    assert link.client_id != GroundLink(broker.link_config()).client_id  # unique per process
+    assert link.session not in link.client_id  # the published session does not reveal it
+    async with running(link):
+        await until(lambda: link.connected)
+        for _ in range(5):
+            async with aiomqtt.Client(broker.host, broker.port, username="operator",
+                                      password=PASSWORDS["operator"],
+                                      identifier="aaal-vehicle-test1"):
+                await asyncio.sleep(0.1)
+        await asyncio.sleep(0.3)
+        assert link.connected and link.stats.connects == 1
+
