@@ -158,7 +158,7 @@ async def test_that_with_tls_the_plaintext_listener_is_on_loopback_only(tmp_path
     # Before, the plaintext listener was on the arena interface too: passwords in clear.
     tls = _make_certs(tmp_path)
     acc = Accounts("operator", "op", "vehicle", "veh")
-    plain_port = free_port()
+    plain_port = free_tcp_port()
     files = write_broker_config(tmp_path / "b", acc, port=plain_port, bind_address="127.0.0.2",
                                 tls=tls, run_as_user=local_broker_user())
     conf = files.conf.read_text()
@@ -182,7 +182,7 @@ async def test_that_with_tls_the_plaintext_listener_is_on_loopback_only(tmp_path
 async def test_that_username_as_clientid_stops_any_login_taking_the_vehicles_id(
         tmp_path: Path) -> None:
     acc = Accounts("operator", "op", "vehicle", "veh")
-    port = free_port()
+    port = free_tcp_port()
     files = write_broker_config(tmp_path / "b", acc, port=port, username_as_clientid=True,
                                 run_as_user=local_broker_user())
     proc = start_broker(files.conf, port=port, log_path=tmp_path / "log")
