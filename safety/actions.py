@@ -68,11 +68,15 @@ class Reason(enum.Enum):
         return self.value
 
 
-class Operator(enum.Enum):
-    """Operator command of this tick (terminal key or ground-link command); an event."""
+class Operator(enum.IntEnum):
+    """Operator command of this tick (terminal key or ground-link command); an event.
 
-    NONE = "none"
-    HOLD = "hold"
-    RESUME = "resume"  # clears an operator hold (and nothing else)
-    LAND = "land"
-    KILL = "kill"
+    Ordered by severity like :class:`Action`: of several commands in one tick the most severe
+    wins (``max``), so a resume never undoes a hold sent with it.
+    """
+
+    NONE = 0
+    RESUME = 1  # clears an operator hold (and nothing else)
+    HOLD = 2
+    LAND = 3
+    KILL = 4

@@ -29,6 +29,7 @@ import numpy as np
 
 from aaal_flight.core.types import FollowerState, TargetMeasurement
 from aaal_flight.edges.state_history import StateHistory
+from aaal_flight.loop.messages import SourceStatus
 from aaal_flight.vision.capture import (
     CaptureConfig,
     CaptureError,
@@ -60,9 +61,40 @@ class PoseSource(Protocol):
         """New carrier measurements since the last call, oldest first."""
         ...
 
-    def status(self) -> dict[str, float | int | bool | None]:
-        """Watchdog inputs and counters: ``t_pose_s``, ``t_camera_s``, ``t_marker_s``, ..."""
+    def status(self) -> SourceStatus:
+        """Watchdog inputs (``t_pose_s``, ``t_camera_s``, ``t_marker_s``) and counters."""
         ...
+
+
+@dataclass(frozen=True)
+class MocapStatus(SourceStatus):
+    """The mocap source's status: the carrier's stream counters on top of the pose time."""
+
+    mocap_malformed: int = 0  # undecodable payloads on the stream
+    mocap_rejected: int = 0  # carrier samples refused by the plausibility checks
+    mocap_multiple_publishers: bool = False
+    # interference on the carrier's key (second publisher, a copied id, jumps), or None
+    mocap_suspect: str | None = None
+    mocap_future: int = 0  # carrier samples stamped too far in the future
+
+
+@dataclass(frozen=True)
+class CameraStatus(SourceStatus):
+    """The camera source's status: frame and detection counters on top of the times."""
+
+    frames_processed: int = 0
+    frames_detected: int = 0
+    frames_skipped: int = 0
+    frames_malformed: int = 0
+    frames_dropped: int = 0
+    frames_state_held: int = 0  # detections placed with a held (not interpolated) attitude
+    history_rejected: int = 0  # follower-state samples the history refused
+    frames_wrong_size: int = 0
+    # a capture device's counters (None: frames from Zenoh, no device)
+    capture_read_failures: int | None = None
+    capture_dropped: int | None = None
+    capture_late: int | None = None
+    capture_stamps_refused: int | None = None
 
 
 # ---------------------------------------------------------------------------------- mocap
@@ -133,19 +165,15 @@ class MocapSource:
             out.append(TargetMeasurement(t_meas_s=t, p_enu_m=pad))
         return out
 
-    def status(self) -> dict[str, float | int | bool | None]:
-        c = self._sub.counters() if self._sub is not None else None
-        bc = self._sub.body_counters(self.cfg.carrier_body) if self._sub is not None else None
-        return {
-            "t_pose_s": self.t_pose_s, "t_camera_s": None, "t_marker_s": None,
-            "mocap_malformed": getattr(c, "malformed", 0) if c else 0,
-            "mocap_rejected": getattr(bc, "rejected", 0) if bc else 0,
-            "mocap_multiple_publishers": bool(
-                self._sub and self._sub.multiple_publishers(self.cfg.carrier_body)),
-            # interference on the carrier's key (second publisher, a copied id, jumps)
-            "mocap_suspect": self._sub.suspect(self.cfg.carrier_body) if self._sub else None,
-            "mocap_future": getattr(bc, "future", 0) if bc else 0,
-        }
+    def status(self) -> MocapStatus:
+        sub, body = self._sub, self.cfg.carrier_body
+        if sub is None:
+            return MocapStatus(t_pose_s=self.t_pose_s)
+        bc = sub.body_counters(body)
+        return MocapStatus(t_pose_s=self.t_pose_s, mocap_malformed=sub.counters().malformed,
+                           mocap_rejected=bc.rejected,
+                           mocap_multiple_publishers=sub.multiple_publishers(body),
+                           mocap_suspect=sub.suspect(body), mocap_future=bc.future)
 
 
 # ---------------------------------------------------------------------------------- camera
@@ -320,18 +348,14 @@ class CameraSource:
         out, self._out = self._out, []
         return out
 
-    def status(self) -> dict[str, float | int | bool | None]:
-        return {"t_pose_s": self.t_marker_s, "t_camera_s": self.t_camera_s,
-                "t_marker_s": self.t_marker_s, "frames_processed": self.processed,
-                "frames_detected": self.detected, "frames_skipped": self.skipped,
-                "frames_malformed": self.frames_malformed,
-                "frames_dropped": self._frames.dropped, "frames_state_held": self.state_held,
-                "history_rejected": self.history.rejected, "frames_wrong_size": self.wrong_size,
-                **self._capture_counters()}
-
-    def _capture_counters(self) -> dict[str, int]:
-        if self._grabber is None:
-            return {}
-        c = self._grabber.counters
-        return {"capture_read_failures": c.read_failures, "capture_dropped": c.dropped,
-                "capture_late": c.late, "capture_stamps_refused": c.stamps_refused}
+    def status(self) -> CameraStatus:
+        g = self._grabber.counters if self._grabber is not None else None
+        return CameraStatus(
+            t_pose_s=self.t_marker_s, t_camera_s=self.t_camera_s, t_marker_s=self.t_marker_s,
+            frames_processed=self.processed, frames_detected=self.detected,
+            frames_skipped=self.skipped, frames_malformed=self.frames_malformed,
+            frames_dropped=self._frames.dropped, frames_state_held=self.state_held,
+            history_rejected=self.history.rejected, frames_wrong_size=self.wrong_size,
+            capture_read_failures=g.read_failures if g else None,
+            capture_dropped=g.dropped if g else None, capture_late=g.late if g else None,
+            capture_stamps_refused=g.stamps_refused if g else None)

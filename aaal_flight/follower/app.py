@@ -16,30 +16,34 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
-import dataclasses
 import math
 import signal
-import threading
 import time
 from collections.abc import Awaitable, Callable
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from aaal_flight.core.controller import Controller
-from aaal_flight.core.types import AttitudeThrustCommand, ControllerRecord, FollowerState
+from aaal_flight.core.types import ControllerRecord, FollowerState
 from aaal_flight.edges.pose_sources import CameraSource, MocapSource, PoseSource, PoseSourceError
 from aaal_flight.edges.state_history import StateHistory
 from aaal_flight.edges.vehicle_link import VehicleLink, VehicleLinkError
 from aaal_flight.follower.config import FlightConfig
-from aaal_flight.log.writer import FlightLog, flatten, new_flight_dir
+from aaal_flight.follower.records import FlightResult, telemetry_sample, tick_row
+from aaal_flight.follower.watchdog import LoopWatchdog
+from aaal_flight.log.writer import FlightLog, new_flight_dir
+from aaal_flight.loop.messages import LinkStatus, TickInput, TickOutput
+from aaal_flight.loop.tick import ClosedLoop, operator_of
 from mocap.base.frames import quat_from_yaw, tilt_rad, yaw_of
 from safety.actions import Action, Operator
-from safety.messages import SupervisorInput, SupervisorOutput
+from safety.messages import SupervisorOutput
 from safety.preflight import PreflightInput, preflight
 from safety.supervisor import Supervisor
+
+__all__ = ["FlightAborted", "FlightApp", "FlightResult"]
 
 
 class FlightAborted(RuntimeError):
@@ -47,68 +51,7 @@ class FlightAborted(RuntimeError):
     whatever is in the air."""
 
 
-@dataclass
-class FlightResult:
-    """The summary of one flight, the same keys as ``aaal sim --json`` where they apply."""
-
-    landed: bool = False
-    landing_time_s: float | None = None
-    touchdown_error_m: float | None = None
-    touchdown_vz_m_s: float | None = None
-    max_tilt_deg: float = 0.0
-    reason: str = ""
-    supervisor_actions: dict[str, int] = field(default_factory=dict)
-    log_dir: str = ""
-    ticks: int = 0
-    loop_period_p99_ms: float | None = None
-    log_failed: str | None = None  # why the flight log stopped writing, if it did
-    log_lost_rows: int = 0
-    # the pose source's counters at the end (frames processed/detected/skipped, detections
-    # placed with a held attitude, mocap samples rejected …): the numbers behind "pose lost"
-    source_counters: dict[str, int] = field(default_factory=dict)
-
-    def as_dict(self) -> dict[str, Any]:
-        return asdict(self)
-
-
 _Q_UNUSED = np.array([1.0, 0.0, 0.0, 0.0])
-
-
-class LoopWatchdog:
-    """A thread that switches the vehicle to hold when the control loop stops beating."""
-
-    def __init__(self, timeout_s: float, on_freeze: Callable[[], None]) -> None:
-        self.timeout_s = timeout_s
-        self._on_freeze = on_freeze
-        self._beat = time.monotonic()
-        self._stop = threading.Event()
-        self.fired = 0
-        self._armed = False
-        self._thread = threading.Thread(target=self._run, name="loop-watchdog", daemon=True)
-
-    def start(self) -> None:
-        self._thread.start()
-
-    def beat(self) -> None:
-        self._beat = time.monotonic()
-        self._armed = True
-
-    def disarm(self) -> None:
-        self._armed = False
-
-    def stop(self) -> None:
-        self._stop.set()
-        self._thread.join(timeout=1.0)
-
-    def _run(self) -> None:
-        while not self._stop.wait(self.timeout_s / 5):
-            if self._armed and time.monotonic() - self._beat > self.timeout_s:
-                self._armed = False  # once per freeze; the loop re-arms when it beats again
-                self.fired += 1
-                try:
-                    self._on_freeze()
-                except Exception:  # noqa: BLE001 - the watchdog must survive anything
-                    pass
 
 
 class FlightApp:
@@ -123,8 +66,8 @@ class FlightApp:
         self.cfg = cfg
         self.clock = clock
         self.history = StateHistory(span_s=2.0)
-        self.controller = Controller(cfg.controller)
-        self.supervisor = Supervisor(cfg.safety)
+        self.loop = ClosedLoop(Controller(cfg.controller), Supervisor(cfg.safety),
+                               touchdown_thrust_frac=cfg.landing.touchdown_thrust_frac)
         self.link = VehicleLink(cfg.vehicle, clock=clock, on_position=self._on_position,
                                 on_attitude=self.history.add_attitude)
         self.source: PoseSource = (CameraSource(cfg.camera, self.history, clock)
@@ -155,7 +98,6 @@ class FlightApp:
         # shutdown asks PX4 to land whatever is still in the air
         self._final_action: str | None = None
         self._offboard_seen = False
-        self._converged_once = False
         self._log_failure_told = False
         self._closers: list[Callable[[], object]] = []
         self.external_vision = None
@@ -166,6 +108,10 @@ class FlightApp:
         self._last_triggers: tuple = ()
         self.watchdog = LoopWatchdog(cfg.landing.loop_freeze_s, self._freeze_hold)
         self._t_not_offboard: float | None = None
+
+    @property
+    def controller(self) -> Controller:
+        return self.loop.controller
 
     # -- telemetry hook (event loop) ------------------------------------------------------
     def _on_position(self, t_s: float, p_enu_m: np.ndarray, v_enu_m_s: np.ndarray) -> None:
@@ -295,7 +241,7 @@ class FlightApp:
         """Feed measurements to the estimator as they arrive (not only at control ticks)."""
         while True:
             for m in self.source.drain():
-                self.controller.measure(m, t_now_s=self.clock())
+                self.loop.measure(m, t_now_s=self.clock())
             await asyncio.sleep(0.002)
 
     def _preflight(self) -> None:
@@ -368,7 +314,7 @@ class FlightApp:
             for c in self._take_commands():
                 self._event("operator", text=f"operator: {c} (before the landing started)")
                 start = start or c == "start_landing"
-                op = max(op, _OPERATOR.get(c, Operator.NONE), key=_SEVERITY.index)
+                op = max(op, operator_of([c]))
             if op is Operator.KILL:
                 await self._terminal("kill")
                 raise FlightAborted("operator kill before the landing started")
@@ -391,13 +337,24 @@ class FlightApp:
                 cmds.append(str(self._operator_queue.get_nowait()))
         return cmds
 
-    def _operator(self) -> Operator:
-        op = Operator.NONE
-        for c in self._take_commands():
+    def _operator_commands(self) -> tuple[str, ...]:
+        cmds = tuple(self._take_commands())
+        for c in cmds:
             self._event("operator", text=f"operator: {c}")
-            # the most severe command of the tick wins
-            op = max(op, _OPERATOR.get(c, Operator.NONE), key=_SEVERITY.index)
-        return op
+        return cmds
+
+    def _tick_input(self, t: float, commands: tuple[str, ...]) -> TickInput:
+        """The tick's input in flight: telemetry, the pose source's status, the links."""
+        tel = self.link.telemetry
+        return TickInput(
+            t_s=t, follower=tel.follower_state(t), source=self.source.status(),
+            link=LinkStatus(t_telemetry_s=tel.t_position_s, armed=tel.armed,
+                            connected=tel.connected,
+                            ground_link_ok=True if self.ground is None else self.ground.connected,
+                            battery_frac=tel.battery_frac),
+            operator_commands=commands,
+            approach_allowed=self._approach_gate is None or self._approach_gate(),
+            t_landing_start_s=self._t_landing_start, signal_abort=self._signal_abort)
 
     async def _control_loop(self) -> None:
         self._loop_running = True
@@ -421,47 +378,27 @@ class FlightApp:
             if t_prev_tick is not None:
                 periods.append(t - t_prev_tick)
             t_prev_tick = t
-            tel = self.link.telemetry
-            follower = tel.follower_state(t)
-            approach = self._approach_gate is None or self._approach_gate()
-            cmd, rec = self.controller.step(follower, approach_allowed=approach)
-            status = self.source.status()
-            op = self._operator()
+            commands = self._operator_commands()
             if t > t_end:
                 self._signal_abort = True  # a flight that never ends is a failure: land
                 self.result.reason = self.result.reason or "max flight time"
-            touching = cmd.landed
-            if touching:
-                # q = 2: set the follower down on the pad, level, at reduced thrust — a command
-                # the supervisor shapes like any other
-                q_level, hover = self._hover_setpoint()
-                cmd = dataclasses.replace(
-                    cmd, q_wxyz=q_level, thrust_norm=hover * cfg.landing.touchdown_thrust_frac)
-            out = self.supervisor.step(SupervisorInput(
-                t_s=t, p_enu_m=follower.p_enu_m, v_enu_m_s=follower.v_enu_m_s,
-                q_wxyz=follower.q_wxyz, cmd_q_wxyz=cmd.q_wxyz, cmd_thrust_norm=cmd.thrust_norm,
-                # the pose the *estimator* got (a dead pump or refused measurements show here)
-                cmd_t_s=cmd.t_s, t_pose_s=t - rec.meas_age_s,
-                t_camera_s=status.get("t_camera_s"), t_marker_s=status.get("t_marker_s"),
-                t_telemetry_s=tel.t_position_s, armed=tel.armed, link_ok=tel.connected,
-                ground_link_ok=True if self.ground is None else self.ground.connected,
-                logic_q=rec.q, t_landing_start_s=self._t_landing_start,
-                # converged once is enough in flight: a short data gap inflates the covariance
-                # and would hold the landing for good at a steady duty cycle of gaps (aaal
-                # faults, mocap intermittent); gaps are the pose watchdogs' business
-                estimator_converged=self._estimator_converged(),
-                battery_frac=tel.battery_frac, operator=op, signal_abort=self._signal_abort))
-            self._note_supervisor(out)
-            done = await self._act(out, cmd, rec, follower, touching)
-            if touching and touchdown_since is None:
+            inp = self._tick_input(t, commands)
+            res = self.loop.step(inp)
+            if res.supervisor is not None:
+                self._note_supervisor(res.supervisor)
+            done = await self._act(res)
+            if res.touchdown and touchdown_since is None:
                 touchdown_since = t
-                self._touchdown(rec, follower)
-            self._log_tick(t, follower, cmd, rec, out, status)
+                self._touchdown(res.record, inp.follower)
+            if self.log is not None:
+                self._log(tick_row(inp, res, self.link.telemetry))
             if self.ground is not None:
-                self.ground.publish_telemetry(self._telemetry(rec, out), t)
+                self.ground.publish_telemetry(
+                    telemetry_sample(res, self.link.telemetry, self.cfg.controller,
+                                     self.controller.estimator.converged), t)
             self.result.ticks += 1
             self.result.max_tilt_deg = max(self.result.max_tilt_deg,
-                                           math.degrees(tilt_rad(follower.q_wxyz)))
+                                           math.degrees(tilt_rad(inp.follower.q_wxyz)))
             if done:
                 break
             if touchdown_since is not None and self._landed_on_pad():
@@ -513,25 +450,22 @@ class FlightApp:
                 self._action_counts[name] = self._action_counts.get(name, 0) + 1
         self._last_action = out.action
 
-    async def _act(self, out: SupervisorOutput, cmd: AttitudeThrustCommand,
-                   rec: ControllerRecord, follower: FollowerState, touching: bool) -> bool:
-        """Send what the supervisor decided; True when the flight is over."""
+    async def _act(self, res: TickOutput) -> bool:
+        """Send what the tick decided; True when the flight is over."""
+        if res.setpoint is not None:
+            self.link.send_attitude(res.setpoint.q_wxyz, res.setpoint.thrust_norm)
+            return False
+        out = res.supervisor
+        assert out is not None  # only the supervisor withholds the setpoint
         if out.action == Action.KILL:
             self._event("kill", text="supervisor KILL: disarm")
             await self._terminal("kill")
             self.result.reason = self.result.reason or "kill: " + _reasons(out)
-            return True
-        if out.action == Action.LAND:
+        else:
             self._event("land", text="supervisor LAND: PX4 land mode")
             await self._terminal("land")
             self.result.reason = self.result.reason or "abort: " + _reasons(out)
-            return True
-        self.link.send_attitude(out.q_wxyz, out.thrust_norm)
-        # what was really sent: the controller's command shaped (anti-windup input), or
-        # replaced — a hold, or the touchdown's level set-down — which freezes the compensators
-        self.controller.applied(out.q_wxyz, out.thrust_norm,
-                                overridden=touching or out.source != "controller")
-        return False
+        return True
 
     async def _terminal(self, action: str) -> None:
         """A vehicle command that ends the flight (land, kill, disarm, hold). The loop watchdog
@@ -541,10 +475,6 @@ class FlightApp:
         self._final_action = action
         with contextlib.suppress(VehicleLinkError):
             await getattr(self.link, action)()
-
-    def _estimator_converged(self) -> bool:
-        self._converged_once = self._converged_once or self.controller.estimator.converged
-        return self._converged_once
 
     def _check_tasks(self) -> None:
         """A task that died (pose pump, ground link, external vision) ends the flight through
@@ -574,44 +504,13 @@ class FlightApp:
         self._event("landed", text=f"landed on the pad; {on_landed}")
         await self._terminal(on_landed)
 
-    def _log_tick(self, t: float, f: FollowerState, cmd: AttitudeThrustCommand,
-                  rec: ControllerRecord, out: SupervisorOutput, status: dict) -> None:
-        if self.log is None:
-            return
-        row: dict[str, Any] = {"t_s": t, "q": rec.q}
-        for name, v in (("p_f", f.p_enu_m), ("v_f", f.v_enu_m_s), ("q_f", f.q_wxyz),
-                        ("p_t", rec.target.p_enu_m), ("v_t", rec.target.v_enu_m_s),
-                        ("a_t", rec.target.a_enu_m_s2), ("e_p", rec.e_p), ("e_v", rec.e_v),
-                        ("u_v", rec.u_v), ("u_a", rec.u_a), ("u_a_wanted", rec.u_a_wanted),
-                        ("a_d_hat", rec.a_d_hat), ("cmd_q", cmd.q_wxyz), ("out_q", out.q_wxyz)):
-            flatten(name, v, row)
-        row.update({
-            "cmd_thrust": cmd.thrust_norm, "out_thrust": out.thrust_norm,
-            "tilt_deg": math.degrees(tilt_rad(f.q_wxyz)), "action": out.action.name,
-            "source": out.source, "triggers": "|".join(r.name for r in out.triggers),
-            "t_pose_s": status.get("t_pose_s"), "t_telemetry_s": self.link.telemetry.t_position_s,
-            "flight_mode": self.link.telemetry.flight_mode, "armed": int(self.link.telemetry.armed),
-        })
+    def _log(self, row: dict[str, Any]) -> None:
+        assert self.log is not None
         self.log.tick(row)
         if self.log.failed and not self._log_failure_told:
             self._log_failure_told = True  # the operator must know the log stopped
             if self.ground is not None:
                 self.ground.publish_event("log_failed", f"flight log stopped: {self.log.failed}")
-
-    def _telemetry(self, rec: ControllerRecord, out: SupervisorOutput) -> dict[str, Any]:
-        """One telemetry sample in the keys of docs/ground-link-schema.json."""
-        tel = self.link.telemetry
-        return {"q": rec.q, "e_p_m": rec.e_p, "e_v_m_s": rec.e_v,
-                "target_p_enu_m": rec.target.p_enu_m, "target_v_enu_m_s": rec.target.v_enu_m_s,
-                "estimator": {"kind": self.cfg.controller.estimator.kind,
-                              "converged": self.controller.estimator.converged},
-                "compensator": {"kind": self.cfg.controller.compensator.kind,
-                                "a_d_hat_m_s2": rec.a_d_hat},
-                "px4_mode": tel.flight_mode, "armed": tel.armed,
-                "battery_pct": tel.battery_frac * 100.0,
-                "supervisor_action": out.action.name,
-                "supervisor_reason": "; ".join(r.message for r in out.triggers),
-                "p_enu_m": tel.p_enu_m}
 
     async def _shutdown(self) -> None:
         self._shut_down = True
@@ -644,8 +543,7 @@ class FlightApp:
                         counters=asdict(self.external_vision.counters))
         self.result.supervisor_actions = dict(self._action_counts)
         with contextlib.suppress(Exception):
-            self.result.source_counters = {k: int(v) for k, v in self.source.status().items()
-                                           if isinstance(v, (int, bool)) and not k.startswith("t_")}
+            self.result.source_counters = self.source.status().counters()
         if self.watchdog.fired:
             self.result.supervisor_actions["WATCHDOG_HOLD"] = self.watchdog.fired
         if self.log is not None:
@@ -655,13 +553,6 @@ class FlightApp:
             self.log.close()
         with contextlib.suppress(Exception):
             await self.link.close()
-
-
-# What each operator command asks of the supervisor, and which wins when several arrive at once
-_OPERATOR = {"hold": Operator.HOLD, "resume": Operator.RESUME, "start_landing": Operator.RESUME,
-             "abort": Operator.LAND, "land": Operator.LAND, "disarm": Operator.KILL,
-             "kill": Operator.KILL}
-_SEVERITY = [Operator.NONE, Operator.RESUME, Operator.HOLD, Operator.LAND, Operator.KILL]
 
 
 def _reasons(out: SupervisorOutput) -> str:

@@ -19,6 +19,7 @@ from aaal_flight.edges.external_vision import ExternalVisionConfig
 from aaal_flight.edges.pose_sources import CameraSourceConfig, MocapSourceConfig
 from aaal_flight.edges.vehicle_link import VehicleLinkConfig
 from aaal_flight.ground.config import GroundLinkConfig
+from aaal_flight.loop.tick import TOUCHDOWN_THRUST_FRAC
 from mocap.base.tomlconf import bounds, load, positive
 from mocap.streams.zenoh_io import unauthenticated_reach
 from safety.config import SafetyConfig
@@ -40,7 +41,8 @@ class LandingConfig:
     start: Literal["immediate", "operator"] = "immediate"
     # after q = 2: thrust (fraction of hover) that sets the follower down on the pad, and how
     # long to wait for PX4's touchdown before asking PX4 to land instead
-    touchdown_thrust_frac: float = field(default=0.6, metadata=bounds(0.0, 1.0))
+    touchdown_thrust_frac: float = field(default=TOUCHDOWN_THRUST_FRAC,
+                                         metadata=bounds(0.0, 1.0))
     touchdown_timeout_s: float = field(default=3.0, metadata=positive())
     # the loop watchdog thread: a control loop silent for this long is switched to hold from
     # the watchdog thread, without the loop's help (PX4's COM_OF_LOSS_T is the next barrier)

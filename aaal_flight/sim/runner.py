@@ -12,7 +12,6 @@ the carrier is known only through the sensing model.
 
 from __future__ import annotations
 
-import dataclasses
 import math
 import time
 from dataclasses import dataclass, field
@@ -20,14 +19,14 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from aaal_flight.core.controller import Controller
-from aaal_flight.core.types import FollowerState
+from aaal_flight.core.types import FollowerState, TargetMeasurement
+from aaal_flight.loop.messages import LinkStatus, Setpoint, SourceStatus, TickInput
+from aaal_flight.loop.tick import ClosedLoop
 from aaal_flight.sim import success
 from aaal_flight.sim.scenario import ScenarioConfig
 from aaal_flight.sim.sensing import IdealSensing, MocapSensing, Sensing
 from aaal_flight.sim.success import Outcome
 from mocap.base.frames import tilt_rad
-from safety.actions import Action
-from safety.messages import SupervisorInput
 from safety.supervisor import Supervisor
 from sim_stub.carrier import Carrier
 from sim_stub.quadrotor import Ground, Quadrotor, QuadrotorState
@@ -110,6 +109,18 @@ def make_sensing(scn: ScenarioConfig, rng: np.random.Generator) -> Sensing:
     raise ValueError(f"unknown sensing kind {s.kind!r}, expected ideal, mocap or camera")
 
 
+def sim_tick_input(follower: FollowerState, delivered: list[TargetMeasurement],
+                   t_pose_s: float | None, sensing: Sensing) -> TickInput:
+    """The tick's input in the simulator: the follower's state is known exactly (its telemetry
+    is always fresh), the links are always up, and no operator is there."""
+    return TickInput(
+        t_s=follower.t_s, follower=follower, measurements=tuple(delivered),
+        source=SourceStatus(t_pose_s=t_pose_s,
+                            t_camera_s=getattr(sensing, "t_last_frame_s", None),
+                            t_marker_s=getattr(sensing, "t_last_detection_s", None)),
+        link=LinkStatus(t_telemetry_s=follower.t_s))
+
+
 def run_landing(scn: ScenarioConfig, rng: np.random.Generator | None = None,
                 record: bool = False) -> SimResult:
     """Simulate one landing from the fixed start until it succeeds, fails or times out."""
@@ -125,9 +136,9 @@ def run_landing(scn: ScenarioConfig, rng: np.random.Generator | None = None,
     quad = Quadrotor(prm, QuadrotorState.hovering(prm, p_start, scn.start.yaw_rad))
     wind = Wind(scn.wind, rng)
     sensing = make_sensing(scn, rng)
-    ctl = Controller(scn.controller)
-    sup = Supervisor(scn.safety.supervisor) if scn.safety.enabled else None
-    sup_on = False
+    loop = ClosedLoop(Controller(scn.controller),
+                      Supervisor(scn.safety.supervisor) if scn.safety.enabled else None)
+    delivered: list[TargetMeasurement] = []  # measurements since the last control tick
     t_pose: float | None = None  # taking time of the last measurement delivered
     safety_reasons: tuple[str, ...] = ()
     trace = Trace() if record else None
@@ -144,7 +155,7 @@ def run_landing(scn: ScenarioConfig, rng: np.random.Generator | None = None,
     k = 0
     k_ctrl = 0
     max_tilt = 0.0
-    cmd = None
+    sp: Setpoint | None = None
     outcome: Outcome | None = None
     t_land = err_land = vz_land = None
     t = 0.0
@@ -165,7 +176,7 @@ def run_landing(scn: ScenarioConfig, rng: np.random.Generator | None = None,
             cz_ = float(cs.p_enu_m[2])
         if sense:
             for meas in sensing.poll(t, st, cs):
-                ctl.measure(meas)
+                delivered.append(meas)
                 t_pose = meas.t_meas_s
                 if trace is not None:
                     trace.n_measurements += 1
@@ -176,29 +187,18 @@ def run_landing(scn: ScenarioConfig, rng: np.random.Generator | None = None,
                 outcome = Outcome.GEOFENCE
                 break
             fs = FollowerState(t, st.p_enu_m.copy(), st.v_enu_m_s.copy(), st.q_wxyz.copy())
-            cmd, rec = ctl.step(fs)
+            # the closed-loop tick, as in flight (aaal_flight.loop)
+            res = loop.step(sim_tick_input(fs, delivered, t_pose, sensing))
+            delivered = []
+            cmd, rec = res.command, res.record
             if not (math.isfinite(cmd.thrust_norm) and np.all(np.isfinite(cmd.q_wxyz))):
                 outcome = Outcome.NON_FINITE
                 break
-            # the supervisor is engaged once the estimator has converged, as the app starts a
-            # landing only then; before that the controller's command (hover) passes
-            if sup is not None and not sup_on and ctl.estimator.converged:
-                sup_on = True
-            if sup_on:
-                assert sup is not None
-                out = sup.step(SupervisorInput(
-                    t_s=t, p_enu_m=fs.p_enu_m, v_enu_m_s=fs.v_enu_m_s, q_wxyz=fs.q_wxyz,
-                    cmd_q_wxyz=cmd.q_wxyz, cmd_thrust_norm=cmd.thrust_norm, cmd_t_s=t,
-                    t_pose_s=t_pose, t_camera_s=getattr(sensing, "t_last_frame_s", None),
-                    t_marker_s=getattr(sensing, "t_last_detection_s", None),
-                    t_telemetry_s=t, logic_q=rec.q, t_landing_start_s=0.0,
-                    estimator_converged=bool(ctl.estimator.converged)))
-                if out.action >= Action.LAND:
-                    outcome = Outcome.SAFETY_ABORT
-                    safety_reasons = tuple(r.name for r in out.triggers)
-                    break
-                cmd = dataclasses.replace(cmd, q_wxyz=out.q_wxyz, thrust_norm=out.thrust_norm)
-                ctl.applied(out.q_wxyz, out.thrust_norm, overridden=out.source != "controller")
+            if res.setpoint is None:  # the supervisor asked to land or kill
+                outcome = Outcome.SAFETY_ABORT
+                safety_reasons = tuple(r.name for r in res.supervisor.triggers)
+                break
+            sp = res.setpoint
             if trace is not None:
                 trace.t_s.append(t)
                 trace.q.append(rec.q)
@@ -209,7 +209,7 @@ def run_landing(scn: ScenarioConfig, rng: np.random.Generator | None = None,
                 trace.tilt_deg.append(math.degrees(tilt_rad(st.q_wxyz)))
                 trace.a_d_hat.append(np.asarray(rec.a_d_hat, dtype=float))
                 trace.a_d_true.append(-cs.a_enu_m_s2)
-            if rec.q == 2:
+            if res.touchdown:  # q = 2: judged here, the set-down is not flown
                 e = st.p_enu_m - cs.p_enu_m
                 t_land = t
                 err_land = math.hypot(float(e[0]), float(e[1]))
@@ -221,7 +221,7 @@ def run_landing(scn: ScenarioConfig, rng: np.random.Generator | None = None,
                 else:
                     outcome = Outcome.LANDED
                 break
-        assert cmd is not None  # the controller ran at k = 0
+        assert sp is not None  # the controller ran at k = 0
 
         # the surface under the follower: the pad disc, else the floor
         over_pad = False
@@ -234,7 +234,7 @@ def run_landing(scn: ScenarioConfig, rng: np.random.Generator | None = None,
         ground = Ground(cz_, cs.v_enu_m_s) if over_pad else floor
         f_ext = (wind_force_enu_n(wind.step(dt), prm.mass_kg, prm.drag_per_s) if wind_on
                  else None)
-        st = quad.step(dt, cmd.q_wxyz, cmd.thrust_norm, f_ext, ground)
+        st = quad.step(dt, sp.q_wxyz, sp.thrust_norm, f_ext, ground)
         k += 1
 
         _, qx, qy, _ = st.q_wxyz.tolist()

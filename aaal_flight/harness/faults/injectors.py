@@ -3,15 +3,16 @@ carrier dragged off its trajectory."""
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from collections import deque
 from collections.abc import Callable
-from typing import Any
 
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
 from aaal_flight.core.types import TargetMeasurement
+from aaal_flight.loop.messages import SourceStatus
 from mocap.streams.ingest import PlausibilityCheck, PlausibilityConfig
 from mocap.streams.schema import PoseMessage
 
@@ -34,7 +35,7 @@ class FaultySource:
             garbage_m
         self._rng = np.random.default_rng(seed)
         self.t_active: float | None = None
-        self._frozen: dict[str, Any] = {}
+        self._frozen = SourceStatus()
         self._last: TargetMeasurement | None = None
         self._delayed: deque[TargetMeasurement] = deque()
         self._t_released: float | None = None
@@ -45,7 +46,7 @@ class FaultySource:
 
     def activate(self, t_s: float) -> None:
         self.t_active = t_s
-        self._frozen = dict(self.inner.status())
+        self._frozen = self.inner.status()
         if self._last is not None:
             self._accepted = PoseMessage(body="pad", t_capture_s=self._last.t_meas_s,
                                          p_enu_m=tuple(self._last.p_enu_m),
@@ -101,21 +102,20 @@ class FaultySource:
         self.emitted += len(out)
         return out
 
-    def status(self) -> dict[str, float | int | bool | None]:
-        st = dict(self.inner.status())
+    def status(self) -> SourceStatus:
+        st = self.inner.status()
         if self.t_active is None:
             return st
-        m = self.mode
+        m, frozen = self.mode, self._frozen
         if m in ("off", "stuck"):
-            st["t_pose_s"] = self._frozen.get("t_pose_s")
+            st = dataclasses.replace(st, t_pose_s=frozen.t_pose_s)
         elif m == "marker_lost":
-            st["t_pose_s"] = self._frozen.get("t_pose_s")
-            st["t_marker_s"] = self._frozen.get("t_marker_s")
+            st = dataclasses.replace(st, t_pose_s=frozen.t_pose_s, t_marker_s=frozen.t_marker_s)
         elif m in ("delayed", "intermittent", "garbage"):
-            st["t_pose_s"] = self._t_released if self._t_released is not None \
-                else self._frozen.get("t_pose_s")
-        st["fault"] = m
+            st = dataclasses.replace(st, t_pose_s=self._t_released
+                                     if self._t_released is not None else frozen.t_pose_s)
         return st
+
 
 class CarrierDrag:
     """Rewrites the carrier's position setpoints: an offset growing at ``speed_m_s`` along

@@ -1,0 +1,67 @@
+"""The closed-loop tick's own rules: operator commands, when the supervisor engages."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from aaal_flight.core.config import ControllerConfig
+from aaal_flight.core.controller import Controller
+from aaal_flight.core.types import FollowerState, TargetMeasurement
+from aaal_flight.loop.messages import LinkStatus, SourceStatus, TickInput
+from aaal_flight.loop.tick import OPERATOR_COMMANDS, ClosedLoop, operator_of
+from safety.actions import Action, Operator, Reason
+from safety.config import SafetyConfig
+from safety.supervisor import Supervisor
+
+Q_LEVEL = np.array([1.0, 0.0, 0.0, 0.0])
+
+
+def test_that_the_most_severe_operator_command_of_a_tick_wins():
+    assert operator_of(["resume", "hold"]) is Operator.HOLD
+    assert operator_of(["hold", "kill", "land"]) is Operator.KILL
+    assert operator_of(["abort", "start_landing"]) is Operator.LAND
+    assert operator_of(["no-such-command"]) is operator_of([]) is Operator.NONE
+    assert set(OPERATOR_COMMANDS) == {"hold", "resume", "start_landing", "abort", "land",
+                                      "disarm", "kill"}
+
+
+def tick_at(t: float, meas: bool, **kw) -> TickInput:
+    f = FollowerState(t, np.array([0.0, 0.0, 1.0]), np.zeros(3), Q_LEVEL)
+    m = (TargetMeasurement(t, np.zeros(3)),) if meas else ()
+    return TickInput(t_s=t, follower=f, source=SourceStatus(t_pose_s=t if meas else None),
+                     link=LinkStatus(t_telemetry_s=t), measurements=m, **kw)
+
+
+def kf_loop() -> ClosedLoop:
+    cfg = ControllerConfig()  # the KF needs a few updates to converge
+    return ClosedLoop(Controller(cfg), Supervisor(SafetyConfig()))
+
+
+def test_that_without_a_landing_start_the_supervisor_engages_once_the_estimator_converged():
+    loop = kf_loop()
+    first = loop.step(tick_at(0.0, meas=False))
+    assert first.supervisor is None and first.setpoint is not None  # hover passes
+    t, engaged_at = 0.0, None
+    while engaged_at is None and t < 2.0:
+        t += 0.02
+        if loop.step(tick_at(t, meas=True)).supervisor is not None:
+            engaged_at = t
+    assert engaged_at is not None and loop.controller.estimator.converged
+    # engaged for good, the landing timeout counted from there
+    assert loop.step(tick_at(t + 0.02, meas=False)).supervisor is not None
+
+
+def test_that_a_landing_start_engages_the_supervisor_at_once():
+    loop = kf_loop()
+    out = loop.step(tick_at(0.0, meas=True, t_landing_start_s=0.0))
+    assert out.supervisor is not None
+    assert Reason.ESTIMATOR_NOT_CONVERGED in out.supervisor.triggers
+    assert out.action is Action.HOLD
+
+
+def test_that_a_land_or_kill_withholds_the_setpoint():
+    loop = kf_loop()
+    out = loop.step(tick_at(0.0, meas=True, t_landing_start_s=0.0,
+                            operator_commands=("disarm",)))
+    assert out.operator is Operator.KILL and out.action is Action.KILL
+    assert out.setpoint is None
