@@ -7,7 +7,7 @@ Two paths, measured in the same run (``--path both``, the default):
   poses for two bodies at ``--rate-hz``. Latency is ``t_receive - t_capture`` on
   ``CLOCK_MONOTONIC``, which both processes share. Loss is the samples published but never
   accepted.
-* ``natnet``: the NatNet server simulator of the tests (in this process) streams NatNet 4.1
+* ``natnet``: the NatNet server simulator of the tests (a child process) streams NatNet 4.1
   frames over UDP loopback to the real bridge process (``python -m mocap.bridges.natnet``,
   unicast: NAT_CONNECT, keep-alive, model definitions), which publishes on Zenoh to the
   subscriber here. Latency is end to end, from the frame's send time to the subscriber's
@@ -106,10 +106,31 @@ def run(rate_hz: float, seconds: float) -> dict:
     }
 
 
-def run_natnet(rate_hz: float, seconds: float, warmup_s: float = 0.5) -> dict:
-    """The NatNet path: simulator → UDP → bridge process → Zenoh → subscriber (see above)."""
+def natnet_sim(rate_hz: float, seconds: float, warmup_s: float) -> int:
+    """Child process: the NatNet simulator. Prints its port, streams once a client has its
+    names, and at the end prints the send times of the measured window as JSON."""
     from tests.mocap.bridges.natnet_sim import NatNetServerSim
 
+    sim = NatNetServerSim(version=(4, 1, 0, 0), bodies={1: BODIES[0], 2: BODIES[1]},
+                          rate_hz=rate_hz, client_timeout_s=5.0)
+    sim.send_times, sim.motive_latency_ticks = {}, 0
+    with sim:
+        print(sim.port, flush=True)
+        deadline = time.monotonic() + 20.0
+        while sim.modeldef_requests == 0 and time.monotonic() < deadline:
+            time.sleep(0.01)
+        time.sleep(warmup_s)  # names, publishers and Zenoh routes settle
+        first = sim.frame_number + 1
+        time.sleep(seconds)
+        last = sim.frame_number
+        sim.client = None  # stop streaming: the bridge leaves after its idle timeout
+    window = {k: t for k, t in sim.send_times.items() if first <= k <= last}
+    print(json.dumps({"send_times": window}), flush=True)
+    return 0
+
+
+def run_natnet(rate_hz: float, seconds: float, warmup_s: float = 0.5) -> dict:
+    """The NatNet path: simulator process → UDP → bridge process → Zenoh → subscriber here."""
     port = free_tcp_port()
     session = open_session(loopback_config(listen_port=port))
     rx: list[tuple[int, str, float, float]] = []  # frame, body, t_receive, t_capture
@@ -120,44 +141,37 @@ def run_natnet(rate_hz: float, seconds: float, warmup_s: float = 0.5) -> dict:
             rx.append((int(round(msg.p_enu_m[2])), msg.body, msg.t_receive_s, msg.t_capture_s))
 
     sub = PoseSubscriber(session, on_accept=on_accept)
-    sim = NatNetServerSim(version=(4, 1, 0, 0), bodies={1: BODIES[0], 2: BODIES[1]},
-                          rate_hz=rate_hz, client_timeout_s=5.0)
-    sim.send_times, sim.motive_latency_ticks = {}, 0
-    with sim:
-        bridge = subprocess.Popen(
-            [sys.executable, "-m", "mocap.bridges.natnet", "--quiet", "--json",
-             "--idle-timeout-s", "1.0", "--set", 'natnet.server_address="127.0.0.1"',
-             "--set", 'natnet.multicast_group=""', "--set", f"natnet.command_port={sim.port}",
-             "--set", 'natnet.bind_address="127.0.0.1"', "--set", "zenoh.multicast_scouting=false",
-             "--set", f'zenoh.connect=["tcp/127.0.0.1:{port}"]'],
-            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-            env={**os.environ, "PYTHONPATH": str(ROOT)})  # this checkout's bridge
-        deadline = time.monotonic() + 20.0
-        while not rx and time.monotonic() < deadline:
-            time.sleep(0.01)
-        if not rx:
-            bridge.kill()
-            raise SystemExit(f"natnet bridge: nothing arrived: {bridge.communicate()[1][-500:]}")
-        time.sleep(warmup_s)
-        first = sim.frame_number + 1
-        time.sleep(seconds)
-        last = sim.frame_number
-        time.sleep(0.2)
-        sim.client = None  # stop streaming: the bridge leaves after its idle timeout
-        out, err = bridge.communicate(timeout=30)
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}  # this checkout's bridge and simulator
+    sim = subprocess.Popen([sys.executable, __file__, "--role", "natnet-sim", "--rate-hz",
+                            str(rate_hz), "--seconds", str(seconds), "--warmup-s", str(warmup_s)],
+                           stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
+    sim_port = int(sim.stdout.readline())
+    bridge = subprocess.Popen(
+        [sys.executable, "-m", "mocap.bridges.natnet", "--quiet", "--json",
+         "--idle-timeout-s", "1.0", "--set", 'natnet.server_address="127.0.0.1"',
+         "--set", 'natnet.multicast_group=""', "--set", f"natnet.command_port={sim_port}",
+         "--set", 'natnet.bind_address="127.0.0.1"', "--set", "zenoh.multicast_scouting=false",
+         "--set", f'zenoh.connect=["tcp/127.0.0.1:{port}"]'],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
+    sim_out, sim_err = sim.communicate(timeout=seconds + warmup_s + 60)
+    out, err = bridge.communicate(timeout=30)
+    time.sleep(0.1)
     sub.close()
     session.close()
-    sent = {k: t for k, t in sim.send_times.items() if first <= k <= last}
+    if sim.returncode != 0 or not sim_out.strip():
+        raise SystemExit(f"natnet simulator failed: {sim_err[-500:]}")
+    sent = {int(k): t for k, t in json.loads(sim_out.strip().splitlines()[-1])
+            ["send_times"].items()}
     with lock:
         got = [(k, b, t_rx, t_cap) for k, b, t_rx, t_cap in rx if k in sent]
+    if not got:
+        raise SystemExit(f"natnet bridge: nothing arrived: {err[-500:]}")
     e2e = np.array([t_rx - sent[k] for k, _, t_rx, _ in got]) * 1e3
     after_bridge = np.array([t_rx - t_cap for _, _, t_rx, t_cap in got]) * 1e3
     figures = json.loads(out.strip().splitlines()[-1]) if out.strip() else {}
     return {
-        "p50_ms": float(np.percentile(e2e, 50)) if e2e.size else math.nan,
-        "p99_ms": float(np.percentile(e2e, 99)) if e2e.size else math.nan,
-        "max_ms": float(e2e.max()) if e2e.size else math.nan,
-        "bridge_p99_ms": float(np.percentile(after_bridge, 99)) if e2e.size else math.nan,
+        "p50_ms": float(np.percentile(e2e, 50)), "p99_ms": float(np.percentile(e2e, 99)),
+        "max_ms": float(e2e.max()), "bridge_p99_ms": float(np.percentile(after_bridge, 99)),
         "lost": len(sent) * len(BODIES) - len({(k, b) for k, b, _, _ in got}),
         "received": len(got), "sent": len(sent) * len(BODIES),
         "rate_hz": rate_hz, "bodies": len(BODIES), "seconds": seconds,
@@ -177,11 +191,15 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--path", choices=["both", "direct", "natnet"], default="both",
                     help="direct publisher, NatNet simulator → bridge, or both (default)")
     ap.add_argument("--json", action="store_true", help="print the figures as one JSON object")
-    ap.add_argument("--role", choices=["sub", "pub"], default="sub", help=argparse.SUPPRESS)
+    ap.add_argument("--role", choices=["sub", "pub", "natnet-sim"], default="sub",
+                    help=argparse.SUPPRESS)
+    ap.add_argument("--warmup-s", type=float, default=0.5, help=argparse.SUPPRESS)
     ap.add_argument("--port", type=int, default=0, help=argparse.SUPPRESS)
     a = ap.parse_args(argv)
     if a.role == "pub":
         return publish(a.port, a.rate_hz, a.seconds)
+    if a.role == "natnet-sim":
+        return natnet_sim(a.rate_hz, a.seconds, a.warmup_s)
     res = {}
     if a.path in ("both", "direct"):
         res["direct"] = run(a.rate_hz, a.seconds)

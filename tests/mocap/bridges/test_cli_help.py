@@ -34,3 +34,17 @@ def test_that_aaal_mocap_bridge_refuses_a_bad_key(bridge: str, tmp_path) -> None
     r = subprocess.run([sys.executable, "-m", "aaal_flight", "mocap-bridge", bridge, str(cfg)],
                        capture_output=True, text=True, timeout=30)
     assert r.returncode == 2 and "b.toml" in r.stderr and "mdoe" in r.stderr
+
+
+@pytest.mark.parametrize("name", ["natnet", "ros2", "vicon"])
+def test_that_the_shipped_bridge_configs_load(name: str) -> None:
+    from pathlib import Path
+
+    from mocap.base.tomlconf import load
+    from mocap.bridges.natnet import BridgeConfig
+    from mocap.bridges.ros2 import Ros2BridgeConfig
+    from mocap.bridges.vicon import ViconBridgeConfig
+    cls = {"natnet": BridgeConfig, "ros2": Ros2BridgeConfig, "vicon": ViconBridgeConfig}[name]
+    path = Path(__file__).resolve().parents[3] / "configs" / "bridges" / f"{name}.toml"
+    cfg = load(cls, path)
+    assert cfg.bridge_name == name
