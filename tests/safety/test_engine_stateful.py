@@ -16,6 +16,7 @@ from hypothesis.stateful import RuleBasedStateMachine, invariant, precondition, 
 
 from safety.actions import Action
 from safety.engine import Clear, Engine, Rule
+from tests.conftest import examples
 
 RULES: dict[str, Rule] = {
     "warn": Rule(Action.WARN, Clear.WHEN_FALSE, clear_after_s=0.3),
@@ -157,7 +158,7 @@ class EngineMachine(RuleBasedStateMachine):
         assert set(self.result.cleared) == self.prev_active - now
 
 
-EngineMachine.TestCase.settings = settings(max_examples=300, stateful_step_count=40,
+EngineMachine.TestCase.settings = settings(max_examples=examples(300), stateful_step_count=40,
                                            deadline=None)
 TestEngineMachine = EngineMachine.TestCase
 

@@ -12,6 +12,7 @@ from hypothesis import strategies as st
 from mocap.base.frames import quat_multiply, quat_normalize, quat_to_rotmat, tilt_rad
 from safety import attitude, geofence
 from safety.config import FenceConfig
+from tests.conftest import examples
 
 BOX = FenceConfig()  # x, y in [-3, 3], z in [-0.5, 4], margin 0.3
 CYL = FenceConfig(shape="cylinder", center_x_m=1.0, radius_m=2.0)
@@ -52,7 +53,7 @@ unit_q = st.lists(st.floats(-1, 1), min_size=4, max_size=4).filter(
     lambda q: sum(v * v for v in q) > 1e-3).map(lambda q: quat_normalize(np.array(q)))
 
 
-@settings(max_examples=500, deadline=None)
+@settings(max_examples=examples(500), deadline=None)
 @given(unit_q)
 def test_that_decompose_then_compose_gives_the_same_rotation(q):
     tx, ty, yaw = attitude.decompose(*q)
@@ -62,7 +63,7 @@ def test_that_decompose_then_compose_gives_the_same_rotation(q):
     assert attitude.tilt_of(*q) == pytest.approx(tilt_rad(q), abs=1e-7)
 
 
-@settings(max_examples=300, deadline=None)
+@settings(max_examples=examples(300), deadline=None)
 @given(st.floats(-math.pi, math.pi), st.floats(-3, 3), st.floats(-3, 3))
 def test_that_the_twist_is_the_yaw_applied_before_the_swing(yaw, tx, ty):
     q = np.array(attitude.compose(tx, ty, yaw))
@@ -71,7 +72,7 @@ def test_that_the_twist_is_the_yaw_applied_before_the_swing(yaw, tx, ty):
     assert np.allclose(quat_to_rotmat(q), quat_to_rotmat(quat_multiply(swing, twist)))
 
 
-@settings(max_examples=300, deadline=None)
+@settings(max_examples=examples(300), deadline=None)
 @given(st.floats(-1, 1), st.floats(-1, 1), st.floats(0.05, 1.0))
 def test_that_the_tilt_vector_points_the_thrust_axis(bx, by, bz):
     tx, ty = attitude.tilt_vector_for_thrust_direction(bx, by, bz)

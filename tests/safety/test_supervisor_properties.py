@@ -20,7 +20,7 @@ from safety.config import LimitsConfig, SafetyConfig
 from safety.messages import SupervisorOutput
 from safety.policy import SHAPING_ACTIONS, rules
 from safety.supervisor import Supervisor
-from tests.conftest import SPEED_CHECKS
+from tests.conftest import SPEED_CHECKS, examples
 from tests.safety.strategies import DT, ByteDecoder, supervisor_input
 
 CFG = SafetyConfig(limits=LimitsConfig(tilt_max_deg=30.0, coast_tilt_max_deg=20.0,
@@ -88,7 +88,7 @@ def run_and_check(setup_ticks: list, last) -> None:
             assert np.allclose(prev.q_wxyz, out.q_wxyz) and prev.thrust_norm == out.thrust_norm
 
 
-@settings(max_examples=10_000, deadline=None, suppress_health_check=SPEED_CHECKS)
+@settings(max_examples=examples(10_000), deadline=None, suppress_health_check=SPEED_CHECKS)
 @given(st.binary(min_size=700, max_size=700), st.floats(0.0, 1e4))
 def test_that_no_emitted_command_is_ever_non_finite_or_outside_the_limits(data, t0):
     dec = ByteDecoder(data)
@@ -99,7 +99,7 @@ def test_that_no_emitted_command_is_ever_non_finite_or_outside_the_limits(data, 
     run_and_check(ticks[:-1], ticks[-1])
 
 
-@settings(max_examples=1_000, deadline=None, suppress_health_check=SPEED_CHECKS)
+@settings(max_examples=examples(1_000), deadline=None, suppress_health_check=SPEED_CHECKS)
 @given(supervisor_input(100.0), DT.flatmap(lambda dt: supervisor_input(100.0 + dt)))
 def test_that_structured_garbage_never_leaves_the_limits_either(first, second):
     # The same property with one hypothesis strategy per field: slower, so fewer examples,

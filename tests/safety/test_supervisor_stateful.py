@@ -13,6 +13,7 @@ from hypothesis.stateful import RuleBasedStateMachine, invariant, precondition, 
 
 from safety.actions import Action, Operator, Reason
 from safety.supervisor import Supervisor
+from tests.conftest import examples
 from tests.safety.helpers import healthy
 from tests.safety.test_supervisor_properties import CFG, check_bounds
 
@@ -117,6 +118,6 @@ class SupervisorMachine(RuleBasedStateMachine):
             assert self.out.action is Action.KILL and self.out.thrust_norm == 0.0
 
 
-SupervisorMachine.TestCase.settings = settings(max_examples=300, stateful_step_count=40,
+SupervisorMachine.TestCase.settings = settings(max_examples=examples(300), stateful_step_count=40,
                                                deadline=None)
 TestSupervisorMachine = SupervisorMachine.TestCase

@@ -14,6 +14,7 @@ from hypothesis import strategies as st
 from aaal_flight.core.ahc import AHC, AHCConfig, observer_pair, theta_for_omega
 from mocap.base.tomlconf import ConfigError, build
 from tests.aaal_flight.core.compensator_loop import disturbance, simulate
+from tests.conftest import examples
 
 ZERO3 = np.zeros(3)
 T_END_S = 60.0
@@ -152,7 +153,7 @@ def test_that_a_constant_disturbance_is_integrated_out():
     np.testing.assert_allclose(run.a_d_hat[-1], const, atol=1e-3)
 
 
-@settings(max_examples=200, deadline=None)
+@settings(max_examples=examples(200), deadline=None)
 @given(steps=st.lists(st.tuples(st.floats(1e-4, 0.1),
                                 st.lists(st.floats(-1e4, 1e4), min_size=3, max_size=3),
                                 st.lists(st.floats(-50.0, 50.0), min_size=3, max_size=3)),

@@ -5,6 +5,7 @@ from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
 from aaal_flight.core.position_layer import PositionLayerConfig, gamma_q
+from tests.conftest import examples
 
 CFG = PositionLayerConfig()
 R_IN = 0.25
@@ -17,7 +18,7 @@ def _num_jac(q, e, h=1e-6):
 
 
 @given(st.sampled_from([0, 1]), coord, coord, st.floats(-0.5, 3.0))
-@settings(max_examples=500)
+@settings(max_examples=examples(500))
 def test_that_the_jacobian_matches_finite_differences(q, x, y, z):
     e = np.array([x, y, z])
     num = _num_jac(q, e)
@@ -56,7 +57,7 @@ def test_that_approach_descends_only_inside_the_funnel():
 
 
 @given(st.floats(0.0, 0.3), st.floats(-np.pi, np.pi), st.floats(0.0, 1.0))
-@settings(max_examples=500)
+@settings(max_examples=examples(500))
 def test_that_the_jacobian_is_right_inside_the_funnel(rho, ang, z):
     e = np.array([rho * np.cos(ang), rho * np.sin(ang), z])
     num = _num_jac(1, e)

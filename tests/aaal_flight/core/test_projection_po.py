@@ -7,13 +7,14 @@ from hypothesis import strategies as st
 
 from aaal_flight.core.po import POConfig, ProjectionObserver
 from aaal_flight.core.projection import proj, projected_step
+from tests.conftest import examples
 
 big = st.floats(-1e6, 1e6, allow_nan=False, allow_infinity=False)
 vec = st.tuples(big, big, big).map(np.array)
 
 
 @given(vec, vec, st.floats(1e-4, 0.1), st.floats(0.1, 50.0), st.floats(0.01, 5.0))
-@settings(max_examples=10_000, deadline=None)
+@settings(max_examples=examples(10_000), deadline=None)
 def test_that_the_estimate_never_leaves_its_bound(theta0, y, dt, theta_max, eps):
     bound = theta_max + eps
     n = np.linalg.norm(theta0)
@@ -26,7 +27,7 @@ unit = st.tuples(big, big, big).map(np.array).filter(lambda v: np.linalg.norm(v)
 
 
 @given(unit, vec, st.floats(0.1, 50.0), st.floats(0.01, 5.0))
-@settings(max_examples=2_000)
+@settings(max_examples=examples(2_000))
 def test_that_on_the_outer_sphere_no_outward_component_is_left(direction, y, theta_max, eps):
     # (19) itself, without the discrete step's radial clamp: f(θ) = 1 on ‖θ‖ = θ_M + ε, so the
     # whole outward part of y is removed there and θ̇ = proj(θ, y) cannot cross that sphere.
@@ -38,7 +39,7 @@ def test_that_on_the_outer_sphere_no_outward_component_is_left(direction, y, the
 
 
 @given(unit, vec, st.floats(0.0, 0.999), st.floats(0.1, 50.0), st.floats(0.01, 5.0))
-@settings(max_examples=2_000)
+@settings(max_examples=examples(2_000))
 def test_that_inside_theta_m_the_update_is_untouched(direction, y, r, theta_max, eps):
     theta = direction * (r * theta_max / np.linalg.norm(direction))  # f(θ) ≤ 0
     assert np.array_equal(proj(theta, y, theta_max, eps), y)

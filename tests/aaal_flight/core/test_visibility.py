@@ -25,6 +25,7 @@ from aaal_flight.estimation.motion_kf import MotionKF, MotionKFConfig, fit_harmo
 from mocap.base.frames import quat_to_rotmat
 from mocap.base.tomlconf import ConfigError, build
 from mocap.scene.pad import CameraModel
+from tests.conftest import examples
 
 CAM = CameraModel()
 VM = VehicleModel(tilt_max_deg=50.0)
@@ -75,7 +76,7 @@ def test_that_the_scale_is_one_when_the_pad_stays_in_view_or_is_lost_even_level(
 
 @given(st.floats(0.3, 4.0), st.floats(0.2, 3.0), st.floats(-math.pi, math.pi),
        st.floats(-5, 5), st.floats(-5, 5))
-@settings(max_examples=200)
+@settings(max_examples=examples(200))
 def test_that_the_orbit_centre_of_a_harmonic_state_is_the_circle_centre(w, r, phase, cx, cy):
     c = np.array([cx, cy, 1.0])
     p = c + r * np.array([math.cos(phase), math.sin(phase), 0.0])
