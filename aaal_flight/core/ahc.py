@@ -27,10 +27,18 @@ band around it (the sampled loop's exact internal model sits slightly off the co
 adapting θ₂ lets e_v reach zero; above 3p the model's own modes would be anti-damped). The
 adapted regressors ζ̂₁, ζ̂₂ carry no DC, so a constant disturbance cannot drag the frequency
 estimate. θ̂ stays finite whatever e_v
-does (projection on a box), and ``ω̂ = √(3p² − θ̂₁)`` is the frequency estimate. With
-``V = ½ẽ_v² + ½θ̃ᵀΓ⁻¹θ̃`` the law gives ``V̇ = −ẽ_v γ_v(ẽ_v)`` plus terms in ζ − ζ̂ that decay
-like exp(A_o t): e_v → 0 (LaSalle, persistently exciting ζ; projection only removes terms
-that would raise V).
+does (projection on a box), and ``ω̂ = √(3p² − θ̂₁)`` is the frequency estimate.
+
+Lyapunov argument, and what it leaves out. For a *constant* gain Γ, with
+``V = ½ẽ_v² + ½θ̃ᵀΓ⁻¹θ̃`` (θ̃ = θ̂ − θ) the law gives ``V̇ = −ẽ_v γ_v(ẽ_v)`` plus terms in
+ζ − ζ̂ that decay like exp(A_o t): e_v → 0 (LaSalle, persistently exciting ζ; the box
+projection only removes terms that would raise V). The gain used is not constant:
+``Γᵢ(t) = k_c / (εᵢ² + Pᵢ(t))``, so V̇ also holds ``½θ̃ᵀ(d/dt Γ⁻¹)θ̃ = Σᵢ θ̃ᵢ² Ṗᵢ / (2k_c)``,
+which is positive while the power P rises (at the start, when the amplitude grows) and
+ripples at 2ω otherwise. The argument above does not cover that term (nor the explicit
+sampled step of θ̂, nor θ₂'s narrow band): it is the frozen-gain law's, valid where P changes
+slowly against the adaptation; for the normalised law the convergence tests are the evidence
+(tests/aaal_flight/core/test_ahc.py).
 
 The normalisation by the running power P of ζ̂ makes the adaptation rate independent of the
 disturbance amplitude; ε keeps it finite without excitation. Anti-windup: the compensator runs

@@ -1,8 +1,7 @@
 """Projection operator, seed eq. (19), keeping the adaptive estimate θ inside a ball.
 
 With the convex function ``f(θ) = (‖θ‖² − θ_M²) / (2 ε θ_M + ε²)`` (zero on the sphere of radius
-θ_M, one on the sphere of radius θ_M + ε; the seed prints the denominator as ``2εθ_M² + ε²``,
-which does not give f = 1 at θ_M + ε, the property the operator is built on), ::
+θ_M, one on the sphere of radius θ_M + ε), ::
 
     proj(θ, y) = y − f(θ) (∇f ∇fᵀ / ‖∇f‖²) y    if f(θ) > 0 and yᵀ∇f(θ) > 0
                = y                               otherwise,
@@ -10,6 +9,11 @@ which does not give f = 1 at θ_M + ε, the property the operator is built on), 
 and ``∇f ∇fᵀ / ‖∇f‖² = θ θᵀ / ‖θ‖²``. In continuous time ``θ̇ = proj(θ, y)`` keeps ‖θ‖ ≤ θ_M + ε.
 A discrete step can overshoot that sphere by O(dt²), so :func:`projected_step` also maps the
 result radially back onto it: the bound then holds at every sample, not only in the limit.
+
+The seed prints the denominator as ``2εθ_M² + ε²``. That operator bounds θ too, at
+``√((1 + 2ε)θ_M² + ε²)`` where its f reaches 1; the standard one is used so that ε is a margin
+in θ's own unit (the printed one adds a cube to a square: its bound changes with the unit of
+acceleration). docs/design-notes.md.
 """
 
 from __future__ import annotations
