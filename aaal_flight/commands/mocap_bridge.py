@@ -41,6 +41,11 @@ def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[ty
     p.set_defaults(func=run)
 
 
+def _printer(args: argparse.Namespace):
+    from mocap.bridges.status import print_status
+    return None if args.quiet or args.json else print_status
+
+
 def run(args: argparse.Namespace) -> int:
     if args.bridge == "natnet":
         from mocap.bridges.natnet import run_from_args
@@ -48,14 +53,12 @@ def run(args: argparse.Namespace) -> int:
     if args.bridge == "ros2":
         from mocap.bridges.ros2 import Ros2BridgeConfig, run_ros2_bridge
         cfg = load(Ros2BridgeConfig, args.config, args.set)
-        figures = run_ros2_bridge(cfg, seconds=args.seconds,
-                                  status_lines=not (args.quiet or args.json))
+        figures = run_ros2_bridge(cfg, seconds=args.seconds, on_status=_printer(args))
     else:
         from mocap.bridges.vicon import ViconBridgeConfig, run_vicon_bridge
         cfg = load(ViconBridgeConfig, args.config, args.set)
         try:
-            figures = run_vicon_bridge(cfg, seconds=args.seconds,
-                                       status_lines=not (args.quiet or args.json))
+            figures = run_vicon_bridge(cfg, seconds=args.seconds, on_status=_printer(args))
         except ImportError as exc:
             print(f"aaal mocap-bridge vicon: {exc}", file=sys.stderr)
             return 2

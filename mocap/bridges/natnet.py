@@ -328,8 +328,9 @@ def run_from_args(config: str | None, a: argparse.Namespace) -> int:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     from mocap.bridges.natnet_io import run_bridge_process
+    from mocap.bridges.status import print_status
     figures = run_bridge_process(cfg, max_frames=a.frames, idle_timeout_s=a.idle_timeout_s,
-                                 status_lines=not (a.quiet or a.json))
+                                 on_status=None if a.quiet or a.json else print_status)
     if figures is None:
         return 130
     print(json.dumps(figures) if a.json else

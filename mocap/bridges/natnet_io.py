@@ -10,13 +10,12 @@ from __future__ import annotations
 
 import select
 import socket
-import sys
 import time
 from collections.abc import Callable
 from typing import Any
 
 from mocap.bridges.natnet import BridgeConfig, NatNetConfig, NatNetSession
-from mocap.bridges.status import StatusBook, StatusPublisher, format_lines
+from mocap.bridges.status import BridgeStatus, StatusBook, StatusPublisher, StatusTicker
 from mocap.streams.clock_sync import ClockSync, offset_source
 from mocap.streams.schema import PoseMessage
 from mocap.streams.zenoh_io import PosePublisher, open_session
@@ -108,13 +107,15 @@ def _shift(msg: PoseMessage, offset_s: float) -> PoseMessage:
 
 
 def run_bridge_process(cfg: BridgeConfig, *, max_frames: int | None = None,
-                       idle_timeout_s: float | None = None, status_lines: bool = True,
+                       idle_timeout_s: float | None = None,
+                       on_status: Callable[[BridgeStatus], None] | None = None,
                        clock: Clock = time.monotonic) -> dict[str, Any] | None:
     """Run the bridge with a Zenoh session until done; return the final figures."""
     session = open_session(cfg.zenoh)
     pubs: dict[str, PosePublisher] = {}
     book = StatusBook(cfg.bridge_name, "natnet")
-    status_pub = StatusPublisher(session, cfg.bridge_name, cfg.zenoh.keys)
+    ticker = StatusTicker(book, StatusPublisher(session, cfg.bridge_name, cfg.zenoh.keys),
+                          cfg.status_period_s, on_status)
 
     def publish(msg: PoseMessage) -> PoseMessage:
         if msg.body not in pubs:
@@ -124,18 +125,12 @@ def run_bridge_process(cfg: BridgeConfig, *, max_frames: int | None = None,
     sync = ClockSync(session, cfg.clock, cfg.zenoh.keys) if cfg.clock.mode == "sync" else None
     bridge = NatNetBridge(cfg.natnet, publish, book, clock=clock,
                           clock_offset_s=offset_source(sync, book))
-    next_status = clock()
     interrupted = False
     try:
         while max_frames is None or bridge.session.frames < max_frames:
             bridge.step(0.05)
             now = clock()
-            if now >= next_status:
-                next_status = now + cfg.status_period_s
-                snap = book.snapshot(now)
-                status_pub.publish(snap)
-                if status_lines:
-                    print("\n".join(format_lines(snap)), file=sys.stderr, flush=True)
+            ticker.tick(now)
             if bridge.session.refused:
                 break
             if idle_timeout_s is not None and now - bridge.last_datagram_s > idle_timeout_s:
@@ -146,7 +141,7 @@ def run_bridge_process(cfg: BridgeConfig, *, max_frames: int | None = None,
         bridge.close()
         if sync is not None:
             sync.close()
-        status_pub.publish(book.snapshot(clock()))
+        ticker.final(clock())
         time.sleep(0.05)  # let express puts leave before the session closes
         session.close()
     if interrupted:

@@ -212,17 +212,16 @@ class Ros2BridgeConfig:
 
 
 def run_ros2_bridge(cfg: Ros2BridgeConfig, *, seconds: float | None = None,
-                    status_lines: bool = True, clock: Callable[[], float] = time.monotonic
-                    ) -> dict[str, Any]:
+                    on_status: Callable[[Any], None] | None = None,
+                    clock: Callable[[], float] = time.monotonic) -> dict[str, Any]:
     """Relay every configured topic until ``seconds`` pass (or Ctrl-C); return the counts."""
-    import sys
-
-    from mocap.bridges.status import StatusPublisher, format_lines
+    from mocap.bridges.status import StatusPublisher, StatusTicker
     from mocap.streams.zenoh_io import open_session
 
     session = open_session(cfg.zenoh)
     book = StatusBook(cfg.bridge_name, "ros2")
-    status_pub = StatusPublisher(session, cfg.bridge_name, cfg.zenoh.keys)
+    ticker = StatusTicker(book, StatusPublisher(session, cfg.bridge_name, cfg.zenoh.keys),
+                          cfg.status_period_s, on_status)
     sync = ClockSync(session, cfg.clock, cfg.zenoh.keys) if cfg.clock.mode == "sync" else None
     offset = offset_source(sync, book)
     relays = [Ros2Relay(session, topic, PosePublisher(session, body, keys=cfg.zenoh.keys),
@@ -234,12 +233,8 @@ def run_ros2_bridge(cfg: Ros2BridgeConfig, *, seconds: float | None = None,
     end = None if seconds is None else clock() + seconds
     try:
         while end is None or clock() < end:
-            snap = book.snapshot(clock())
-            status_pub.publish(snap)
-            if status_lines:
-                print("\n".join(format_lines(snap)), file=sys.stderr, flush=True)
-            time.sleep(cfg.status_period_s if end is None else
-                       max(0.0, min(cfg.status_period_s, end - clock())))
+            ticker.tick(clock())
+            time.sleep(0.05)
     except KeyboardInterrupt:
         pass
     finally:
@@ -247,7 +242,7 @@ def run_ros2_bridge(cfg: Ros2BridgeConfig, *, seconds: float | None = None,
             r.close()
         if sync is not None:
             sync.close()
-        status_pub.publish(book.snapshot(clock()))
+        ticker.final(clock())
         time.sleep(0.05)
         session.close()
     return {"relayed": sum(r.relayed for r in relays),

@@ -21,6 +21,7 @@ import json
 import math
 import threading
 from collections import deque
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -237,3 +238,31 @@ class StatusPublisher:
 
     def close(self) -> None:
         self._pub.undeclare()
+
+
+class StatusTicker:
+    """Publishes ``book``'s snapshot every ``period_s`` and hands it to ``on_status`` (the
+    CLI prints it); :meth:`final` sends the last one."""
+
+    def __init__(self, book: StatusBook, publisher: StatusPublisher, period_s: float,
+                 on_status: Callable[[BridgeStatus], None] | None = None) -> None:
+        self.book, self.publisher, self.period_s = book, publisher, period_s
+        self._on_status = on_status
+        self._next = -math.inf
+
+    def tick(self, now_s: float) -> None:
+        if now_s >= self._next:
+            self._next = now_s + self.period_s
+            self.final(now_s)
+
+    def final(self, now_s: float) -> None:
+        snap = self.book.snapshot(now_s)
+        self.publisher.publish(snap)
+        if self._on_status is not None:
+            self._on_status(snap)
+
+
+def print_status(s: BridgeStatus) -> None:
+    """The CLI's ``on_status``: the status lines on stderr."""
+    import sys
+    print("\n".join(format_lines(s)), file=sys.stderr, flush=True)

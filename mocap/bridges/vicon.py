@@ -180,18 +180,18 @@ class ViconBridgeConfig:
 
 
 def run_vicon_bridge(cfg: ViconBridgeConfig, *, seconds: float | None = None,
-                     status_lines: bool = True, client: ViconClient | None = None,
+                     on_status: Callable[[Any], None] | None = None,
+                     client: ViconClient | None = None,
                      clock: Callable[[], float] = time.monotonic) -> dict[str, Any]:
     """Run until ``seconds`` pass (or Ctrl-C); return the counts."""
-    import sys
-
-    from mocap.bridges.status import StatusPublisher, format_lines
+    from mocap.bridges.status import StatusPublisher, StatusTicker
     from mocap.streams.zenoh_io import PosePublisher, open_session
 
     client = client if client is not None else sdk_client()
     session = open_session(cfg.zenoh)
     book = StatusBook(cfg.bridge_name, "vicon")
-    status_pub = StatusPublisher(session, cfg.bridge_name, cfg.zenoh.keys)
+    ticker = StatusTicker(book, StatusPublisher(session, cfg.bridge_name, cfg.zenoh.keys),
+                          cfg.status_period_s, on_status)
     pubs: dict[str, PosePublisher] = {}
 
     def publish(msg: PoseMessage) -> PoseMessage:
@@ -203,22 +203,16 @@ def run_vicon_bridge(cfg: ViconBridgeConfig, *, seconds: float | None = None,
     bridge = ViconBridge(client, cfg.vicon, publish, book, clock=clock,
                          clock_offset_s=offset_source(sync, book))
     end = None if seconds is None else clock() + seconds
-    next_status = clock()
     try:
         while end is None or clock() < end:
             bridge.step()
-            if clock() >= next_status:
-                next_status = clock() + cfg.status_period_s
-                snap = book.snapshot(clock())
-                status_pub.publish(snap)
-                if status_lines:
-                    print("\n".join(format_lines(snap)), file=sys.stderr, flush=True)
+            ticker.tick(clock())
     except KeyboardInterrupt:
         pass
     finally:
         if sync is not None:
             sync.close()
-        status_pub.publish(book.snapshot(clock()))
+        ticker.final(clock())
         time.sleep(0.05)
         session.close()
     return {"frames": bridge.frames, "published": bridge.published,

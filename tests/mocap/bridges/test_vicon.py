@@ -122,7 +122,7 @@ def test_that_the_vicon_bridge_publishes_on_zenoh() -> None:
                             vicon=ViconConfig(reconnect_s=0.05))
     result = {}
     th = threading.Thread(target=lambda: result.update(
-        run_vicon_bridge(cfg, seconds=3.0, status_lines=False, client=fake)))
+        run_vicon_bridge(cfg, seconds=3.0, client=fake)))
     th.start()
     try:
         assert wait_until(lambda: sub.latest("Follower") is not None, timeout_s=10)
