@@ -120,7 +120,7 @@ def frame_to_poses(frame: NatNetFrame, cfg: NatNetConfig, t_receive_s: float, *,
         n = sum(c * c for c in q) ** 0.5
         if not n > 1e-6:  # Motive sends a zero quaternion for a body never seen
             if book is not None:
-                book.count("never_seen", body=body)
+                book.count("never_seen" if n == 0.0 else "bad_pose", body=body)
             continue
         q = tuple(c / n for c in q)
         if cfg.up_axis == "y":

@@ -12,6 +12,8 @@ import sys
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from mocap.base.frames import quat_from_yaw
 from mocap.base.ports import free_tcp_port, free_udp_port
@@ -129,6 +131,10 @@ def test_that_bad_input_is_counted_never_published() -> None:
     assert book.counters()["malformed_modeldef"] == 1
     nan = nb.frame((4, 1), [(1, (math.nan, 0, 0), (0, 0, 0, 1), 0.0, True)], frame_number=16)
     assert s.feed(nan, 1.5) == [] and book.counters()["bad_pose"] == 1
+    nan_q = nb.frame((4, 1), [(1, (0, 0, 0), (math.nan, 0, 0, 1), 0.0, True),
+                              (2, (0, 0, 0), (0, 0, 0, 0), 0.0, True)], frame_number=17)
+    assert s.feed(nan_q, 1.6) == []
+    assert book.counters()["bad_pose"] == 2 and book.counters()["never_seen"] == 1
 
 
 def test_that_frames_before_the_server_answers_and_unsupported_servers_are_refused() -> None:
@@ -251,3 +257,16 @@ def test_that_a_passive_listener_takes_frames_on_its_port() -> None:
         session.close()
     assert proc.returncode == 0, err
     assert json.loads(out.strip().splitlines()[-1])["frames"] >= 1
+
+
+@settings(deadline=None, max_examples=200)
+@given(data=st.data())
+def test_that_no_mutated_datagram_crashes_the_session(data) -> None:
+    s, book = _connected()
+    good = bytearray(_frame(n=5))
+    for _ in range(data.draw(st.integers(1, 8))):
+        at = data.draw(st.integers(0, len(good) - 1))
+        good[at] = data.draw(st.integers(0, 255))
+    cut = data.draw(st.integers(0, len(good)))
+    for msg in s.feed(bytes(good[:cut]), 1.0):  # counted or published, never raised
+        assert msg.body in ("follower", "carrier")
