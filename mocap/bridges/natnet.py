@@ -41,7 +41,7 @@ from mocap.bridges import natnet_wire as wire
 from mocap.bridges.natnet_wire import NatNetError, NatNetFrame, parse_frame
 from mocap.bridges.status import StatusBook
 from mocap.streams.clock_sync import ClockConfig
-from mocap.streams.ingest import yup_quat_to_enu_flu, yup_vec_to_enu
+from mocap.streams.ingest import yup_vec_to_enu
 from mocap.streams.schema import PoseMessage, check_body_name
 from mocap.streams.zenoh_io import ZenohConfig
 
@@ -124,7 +124,10 @@ def frame_to_poses(frame: NatNetFrame, cfg: NatNetConfig, t_receive_s: float, *,
             continue
         q = tuple(c / n for c in q)
         if cfg.up_axis == "y":
-            p, q = yup_vec_to_enu(rb.position_m), yup_quat_to_enu_flu(q)  # type: ignore[arg-type]
+            # yup_quat_to_enu_flu conjugates by the +90° turn about x, which turns the vector
+            # part as yup_vec_to_enu turns a vector: the same result without numpy per body.
+            p = yup_vec_to_enu(rb.position_m)
+            q = (q[0], *yup_vec_to_enu(q[1:]))  # type: ignore[assignment]
         else:
             p = rb.position_m
         quality = max(0.0, 1.0 - rb.mean_marker_error_m / cfg.marker_error_zero_quality_m)

@@ -22,6 +22,7 @@ from mocap.bridges import natnet_wire as w
 from mocap.bridges.natnet import NatNetConfig, NatNetSession, frame_to_poses
 from mocap.bridges.status import StatusBook, all_status_key
 from mocap.bridges.status import decode as decode_status
+from mocap.streams.ingest import yup_quat_to_enu_flu
 from mocap.streams.schema import KeyConfig
 from mocap.streams.zenoh_io import PoseSubscriber, loopback_config, open_session
 from tests.mocap.bridges import natnet_build as nb
@@ -57,6 +58,8 @@ def test_that_rigid_bodies_become_enu_poses_with_quality_occlusion_and_latency()
     assert fol.body == "follower" and other.body == "rb2"
     assert fol.p_enu_m == pytest.approx((1.0, -3.0, 2.0))
     assert np.allclose(fol.q_wxyz, quat_from_yaw(math.pi / 2), atol=1e-6)
+    q_yup = (_Q_YUP_YAW90_XYZW[3], *_Q_YUP_YAW90_XYZW[:3])
+    assert np.allclose(fol.q_wxyz, yup_quat_to_enu_flu(q_yup), atol=1e-7)
     assert fol.quality == pytest.approx(0.75) and not fol.occluded and other.occluded
     assert fol.t_capture_s == pytest.approx(100.0 - 0.004)   # 40 000 ticks at 10 MHz
     only = frame_to_poses(f, NatNetConfig(natnet_version="3.0", rigid_bodies=((1, "f"),),
@@ -270,3 +273,16 @@ def test_that_no_mutated_datagram_crashes_the_session(data) -> None:
     cut = data.draw(st.integers(0, len(good)))
     for msg in s.feed(bytes(good[:cut]), 1.0):  # counted or published, never raised
         assert msg.body in ("follower", "carrier")
+
+
+@settings(deadline=None, max_examples=100)
+@given(q=st.tuples(*[st.floats(-1, 1)] * 4).filter(lambda q: sum(c * c for c in q) > 1e-3))
+def test_that_the_bridge_turns_any_attitude_as_yup_quat_to_enu_flu(q) -> None:
+    cfg = NatNetConfig(natnet_version="4.1")
+    f = w.parse_frame(nb.frame((4, 1), [(1, (0, 0, 0), (q[1], q[2], q[3], q[0]), 0.0, True)]),
+                      (4, 1))
+    (m,) = frame_to_poses(f, cfg, 0.0)
+    n = math.sqrt(sum(c * c for c in q))
+    ref = yup_quat_to_enu_flu(tuple(np.float32(c) / n for c in q))
+    assert np.allclose(m.q_wxyz, ref, atol=1e-6) or np.allclose(m.q_wxyz, -np.array(ref),
+                                                                 atol=1e-6)
