@@ -14,6 +14,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Literal
 
+from aaal_flight.core.attitude_planner import VehicleModel
 from aaal_flight.core.config import ControllerConfig
 from aaal_flight.edges.external_vision import ExternalVisionConfig
 from aaal_flight.edges.pose_sources import CameraSourceConfig, MocapSourceConfig
@@ -21,8 +22,8 @@ from aaal_flight.edges.vehicle_link import VehicleLinkConfig
 from aaal_flight.ground.config import GroundLinkConfig
 from aaal_flight.loop.tick import TOUCHDOWN_THRUST_FRAC
 from mocap.base.tomlconf import bounds, load, positive
-from mocap.streams.zenoh_io import unauthenticated_reach
-from safety.config import SafetyConfig
+from mocap.streams.zenoh_io import ZenohConfig, unauthenticated_reach
+from safety.config import LimitsConfig, SafetyConfig
 
 
 @dataclass(frozen=True)
@@ -50,13 +51,28 @@ class LandingConfig:
     max_flight_s: float = field(default=180.0, metadata=positive())
 
 
+def _flight_controller() -> ControllerConfig:
+    """The controller's default for a flight: it plans within what the supervisor's default
+    limits let through (the cross-check below); the simulator's benchmark vehicle is bolder."""
+    lim = LimitsConfig()
+    return ControllerConfig(vehicle=VehicleModel(tilt_max_deg=lim.tilt_max_deg,
+                                                 thrust_max_norm=lim.thrust_max_norm))
+
+
+def _flight_mocap() -> MocapSourceConfig:
+    """The mocap source's default for a flight: a Zenoh session on this machine only (reaching
+    further needs authentication, the cross-check below)."""
+    return MocapSourceConfig(zenoh=ZenohConfig(multicast_scouting=False,
+                                               listen=("tcp/127.0.0.1:7447",)))
+
+
 @dataclass(frozen=True)
 class FlightConfig:
     source: Literal["mocap", "camera"] = "mocap"
     vehicle: VehicleLinkConfig = field(default_factory=VehicleLinkConfig)
-    controller: ControllerConfig = field(default_factory=ControllerConfig)
+    controller: ControllerConfig = field(default_factory=_flight_controller)
     safety: SafetyConfig = field(default_factory=SafetyConfig)
-    mocap: MocapSourceConfig = field(default_factory=MocapSourceConfig)
+    mocap: MocapSourceConfig = field(default_factory=_flight_mocap)
     camera: CameraSourceConfig = field(default_factory=CameraSourceConfig)
     # the follower's own mocap pose → PX4 ODOMETRY (on the [mocap.zenoh] session settings)
     external_vision: ExternalVisionConfig = field(default_factory=ExternalVisionConfig)

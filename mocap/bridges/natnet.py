@@ -57,7 +57,8 @@ class NatNetConfig:
     data_port: int = field(default=1511, metadata=bounds(1, 65535))
     bind_address: str = "0.0.0.0"
     multicast_group: str = "239.255.42.99"  # "" for a unicast stream
-    natnet_version: str = ""         # e.g. "4.1"; needed without a command channel
+    # the stream's NatNet version: a passive listener cannot ask Motive for it ("" refuses one)
+    natnet_version: str = "4.1"
     up_axis: Literal["y", "z"] = "y"
     # NatNet streaming id → body name; overrides the names of the model definitions.
     rigid_bodies: tuple[tuple[int, str], ...] = ()
@@ -302,7 +303,7 @@ class NatNetSession:
 class BridgeConfig:
     """``natnet.toml``: the ``[natnet]`` stream, the ``[zenoh]`` session and the ``[clock]``."""
 
-    natnet: NatNetConfig = field(default_factory=lambda: NatNetConfig(natnet_version="4.1"))
+    natnet: NatNetConfig = field(default_factory=NatNetConfig)
     zenoh: ZenohConfig = field(default_factory=ZenohConfig)
     clock: ClockConfig = field(default_factory=ClockConfig)
     bridge_name: str = "natnet"

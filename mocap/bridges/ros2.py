@@ -182,7 +182,9 @@ class Ros2Relay:
 class Ros2Config:
     """``[ros2]``: which PoseStamped topics feed which bodies, and how they are stamped."""
 
-    topics: tuple[tuple[str, str], ...] = ()   # (ROS topic or Zenoh key, body name)
+    # (ROS topic or Zenoh key, body name): vrpn_mocap's topics by default
+    topics: tuple[tuple[str, str], ...] = (("vrpn_mocap/follower/pose", "follower"),
+                                           ("vrpn_mocap/carrier/pose", "carrier"))
     time_source: Literal["receive", "stamp"] = "receive"
     stamp_offset_s: float = 0.0
 
@@ -202,9 +204,7 @@ class Ros2Config:
 class Ros2BridgeConfig:
     """``ros2.toml``: ``[ros2]``, ``[zenoh]``, and the bridge's name in the status."""
 
-    ros2: Ros2Config = field(default_factory=lambda: Ros2Config(
-        topics=(("vrpn_mocap/follower/pose", "follower"),
-                ("vrpn_mocap/carrier/pose", "carrier"))))
+    ros2: Ros2Config = field(default_factory=Ros2Config)
     zenoh: ZenohConfig = field(default_factory=ZenohConfig)
     clock: ClockConfig = field(default_factory=ClockConfig)
     bridge_name: str = "ros2"

@@ -11,14 +11,12 @@ from pathlib import Path
 import numpy as np
 
 from aaal_flight.core.controller import Controller
-from aaal_flight.edges.pose_sources import MocapSourceConfig
 from aaal_flight.follower.app import FlightApp
 from aaal_flight.follower.config import FlightConfig
 from aaal_flight.loop.messages import SourceStatus, TickInput, TickOutput
 from aaal_flight.loop.tick import ClosedLoop
 from aaal_flight.sim import runner
 from aaal_flight.sim.scenario import load_scenario
-from mocap.streams.zenoh_io import ZenohConfig
 from safety.actions import Action
 from safety.supervisor import Supervisor
 
@@ -65,9 +63,7 @@ class RecordedSource:
 def test_that_the_app_path_and_the_sim_path_give_identical_setpoints(monkeypatch, tmp_path):
     inputs, sim_out = record_simulated_landing(monkeypatch)
     scn = load_scenario(QUICK, SAFETY)
-    never_opened = MocapSourceConfig(zenoh=ZenohConfig(allow_unauthenticated=True))
-    app = FlightApp(FlightConfig(controller=scn.controller, safety=scn.safety.supervisor,
-                                 mocap=never_opened),
+    app = FlightApp(FlightConfig(controller=scn.controller, safety=scn.safety.supervisor),
                     log_dir=tmp_path, operator_queue=asyncio.Queue())
     source = RecordedSource()
     app.source = source  # type: ignore[assignment]

@@ -151,7 +151,7 @@ def test_that_frames_before_the_server_answers_and_unsupported_servers_are_refus
 
 def test_that_a_passive_listener_needs_a_version_and_parses_with_it() -> None:
     with pytest.raises(ValueError, match="natnet_version"):
-        NatNetConfig()
+        NatNetConfig(natnet_version="")
     with pytest.raises(ConfigError, match="natnet.toml: .*natnet_version .2.9.: NatNet 2.9 is not"):
         build(NatNetConfig, {"natnet_version": "2.9"}, source="natnet.toml")
     with pytest.raises(ConfigError, match="natnet.toml: data_prot"):
