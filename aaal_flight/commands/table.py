@@ -7,13 +7,15 @@ import json
 import sys
 
 from aaal_flight.resources import arg_type
+from aaal_flight.sim.executor import add_executor_args
 
 
 def register(subparsers) -> None:
     p = subparsers.add_parser(
         "table", help="rerun thesis Table 1 or 2 (max carrier ω per controller)",
         description="For every row, sweep carrier.omega_rad_s for the largest ω that lands "
-                    "(see aaal sweep) and print it beside the thesis value and ω_phys.")
+                    "(see aaal sweep) and print it beside the thesis value and ω_phys. The "
+                    "rows' sweeps run at once on the shared workers.")
     p.add_argument("number", type=int, choices=(1, 2), help="thesis table number")
     p.add_argument("--scenario", default=None, type=arg_type("scenario"),
                    help="scenario file or shipped name (default: the table's)")
@@ -22,16 +24,18 @@ def register(subparsers) -> None:
     p.add_argument("--lo", type=float, default=0.2, help="lowest ω tried (default 0.2)")
     p.add_argument("--hi", type=float, default=None, help="highest ω tried (default 1.05·ω_phys)")
     p.add_argument("--tol", type=float, default=0.05, help="ω resolution (default 0.05)")
-    p.add_argument("--jobs", type=int, default=None, help="worker processes (default: 2)")
     p.add_argument("--json", action="store_true", help="print the rows as a JSON list")
+    add_executor_args(p)
     p.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
     import concurrent.futures as cf
 
+    from aaal_flight.sim.executor import make_executor
+    from aaal_flight.sim.progress import FractionBar
     from aaal_flight.sim.scenario import scenario_from_table
-    from aaal_flight.sim.sweep import default_jobs, progress_bar, sweep
+    from aaal_flight.sim.sweep import CellFailed, sweep
     from aaal_flight.sim.tables import TABLES
     from mocap.base.tomlconf import apply_overrides, read_toml
     from mocap.scene.trajectory import omega_max_rad_s
@@ -39,42 +43,49 @@ def run(args: argparse.Namespace) -> int:
     spec = TABLES[args.number]
     path = args.scenario or str(spec.scenario)
     base = apply_overrides(read_toml(path), args.overrides)
-    jobs = args.jobs or default_jobs()
-    rows = []
-    pool = cf.ProcessPoolExecutor(jobs) if jobs > 1 else None
-    try:
-        for row, target in zip(spec.rows, spec.targets_max_omega_rad_s, strict=True):
-            table = apply_overrides(base, list(row.settings()))
-            scn = scenario_from_table(table, source=path)  # refuse bad input before running
-            w_phys = omega_max_rad_s(scn.carrier.radius_m, scn.follower.tilt_max_deg,
-                                     scn.follower.g_m_s2)
-            hi = args.hi if args.hi is not None else round(1.05 * w_phys, 2)
-            print(f"{row.label}:", file=sys.stderr)
-            error = None
-            try:
-                res = sweep(table, "carrier.omega_rad_s", args.lo, hi, args.tol, source=path,
-                            pool=pool, progress=progress_bar(sys.stderr))
-            except (ImportError, NotImplementedError, AttributeError) as exc:
-                # a row whose controller part is not built yet must not hide the other rows
-                error = f"{type(exc).__name__}: {exc}"
-                print(f"  row failed to run: {error}", file=sys.stderr)
-                res = None
-            rows.append({
-                "estimator": row.estimator, "compensator": row.compensator,
-                "variant": row.variant, "overrides": list(row.overrides),
-                "max_omega_rad_s": None if res is None else res.best_value,
-                "landing_time_s": None if res is None else res.landing_time_s,
-                "thesis_max_omega_rad_s": row.thesis_max_omega_rad_s,
-                "thesis_landing_time_s": row.thesis_landing_time_s,
-                "target_max_omega_rad_s": target,
-                "meets_target": (res is not None and res.best_value is not None
-                                 and res.best_value >= target),
-                "omega_phys_rad_s": w_phys, "tol_rad_s": args.tol,
-                "sensing": scn.sensing.kind, "scenario": path, "error": error,
-            })
-    finally:
-        if pool is not None:
-            pool.shutdown()
+    tables = []
+    for row in spec.rows:  # refuse bad input before anything runs
+        table = apply_overrides(base, list(row.settings()))
+        tables.append((table, scenario_from_table(table, source=path)))
+
+    def one_row(i: int, ex, bar: FractionBar) -> dict:
+        row, target = spec.rows[i], spec.targets_max_omega_rad_s[i]
+        table, scn = tables[i]
+        w_phys = omega_max_rad_s(scn.carrier.radius_m, scn.follower.tilt_max_deg,
+                                 scn.follower.g_m_s2)
+        hi = args.hi if args.hi is not None else round(1.05 * w_phys, 2)
+        error = None
+        try:
+            # the rows share the workers: each probes as many values as its share allows
+            res = sweep(table, "carrier.omega_rad_s", args.lo, hi, args.tol, source=path,
+                        executor=ex, progress=bar.part(i),
+                        points=max(1, ex.workers // (2 * len(spec.rows))))
+        except CellFailed as exc:
+            # a row whose controller part is not built yet must not hide the other rows
+            error = str(exc)
+            bar.part(i)(1.0, f"{row.label} failed")
+            print(f"{row.label}: row failed to run: {error}", file=sys.stderr)
+            res = None
+        return {
+            "estimator": row.estimator, "compensator": row.compensator,
+            "variant": row.variant, "overrides": list(row.overrides),
+            "max_omega_rad_s": None if res is None else res.best_value,
+            "landing_time_s": None if res is None else res.landing_time_s,
+            "thesis_max_omega_rad_s": row.thesis_max_omega_rad_s,
+            "thesis_landing_time_s": row.thesis_landing_time_s,
+            "target_max_omega_rad_s": target,
+            "meets_target": (res is not None and res.best_value is not None
+                             and res.best_value >= target),
+            "omega_phys_rad_s": w_phys, "tol_rad_s": args.tol,
+            "sensing": scn.sensing.kind, "scenario": path, "error": error,
+        }
+
+    # the thread pool outside the executor: on Ctrl-C the executor is closed first, which
+    # ends the rows' threads instead of waiting for their sweeps
+    with (cf.ThreadPoolExecutor(len(spec.rows)) as threads, make_executor(args) as ex,
+          FractionBar(len(spec.rows), desc=f"table {args.number}") as bar):
+        futs = [threads.submit(one_row, i, ex, bar) for i in range(len(spec.rows))]
+        rows = [f.result() for f in futs]
     if args.json:
         print(json.dumps(rows))
         return 0

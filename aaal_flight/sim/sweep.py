@@ -1,26 +1,30 @@
 """The largest value of one scenario parameter at which the landing still succeeds.
 
-Bisection between a confirmed success and a failure, down to a tolerance ``tol``. A value
+A search between a confirmed success and a failure, down to a tolerance ``tol``. A value
 *passes* only when the landing at it **and** the landing at its neighbour ``value − tol``
-both succeed, so one lucky run cannot count (the two run in parallel, one per core). The
-answer is the largest passing value found; a non-monotonic response (a band of failures below
-a band of successes) is not searched for: the first confirmed pass/fail bracket is refined.
+both succeed, so one lucky run cannot count. With ``k`` probes per round (``k`` = workers / 2,
+at least 1) each round tries ``k`` values evenly inside the bracket, each with its neighbour,
+``2k`` landings at once, and keeps the part between the last pass and the first failure: with
+one probe (two workers) this is the bisection, with more the bracket shrinks ``k + 1``-fold per
+round. The answer is the largest passing value found; a non-monotonic response (a band of
+failures below a band of successes) is not searched for: the first confirmed pass/fail bracket
+is refined. For a monotonic response the answers of different ``k`` agree within ``tol``.
 
 Each landing uses the scenario's seed (common random numbers across values), so the sweep is
-reproducible.
+reproducible; landings run as cells of :func:`aaal_flight.sim.grid.run_cell` on any
+:class:`~aaal_flight.sim.executor.Executor`.
 """
 
 from __future__ import annotations
 
-import concurrent.futures as cf
 import math
-import os
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
 from typing import Any
 
-from aaal_flight.sim.runner import SimResult, run_landing
-from aaal_flight.sim.scenario import ScenarioConfig, scenario_from_table
+from aaal_flight.sim.executor import CellResult, Executor
+from aaal_flight.sim.grid import Cell, check_cells, run_cell
+from aaal_flight.sim.scenario import scenario_from_table
 
 
 @dataclass(frozen=True)
@@ -49,63 +53,69 @@ class SweepResult:
         }
 
 
-def _land(scn: ScenarioConfig) -> SimResult:
-    return run_landing(scn, record=False)
-
-
-def default_jobs() -> int:
-    return max(1, min(2, os.cpu_count() or 1))
+class CellFailed(RuntimeError):
+    """A landing of the sweep could not be run (its error, or a worker that died twice)."""
 
 
 class Evaluator:
-    """Runs landings of ``table`` with ``param = value`` (cached), in a process pool."""
+    """Runs landings of ``table`` with ``param = value`` (cached), on ``executor`` (None: in
+    this process)."""
 
     def __init__(self, table: dict[str, Any], param: str, source: str,
-                 pool: cf.Executor | None) -> None:
+                 executor: Executor | None) -> None:
         self.table = table
         self.param = param
         self.source = source
-        self.pool = pool
+        self.executor = executor
         self.cache: dict[float, Trial] = {}
+        self._seed: int | None = None
 
-    def scenario(self, value: float) -> ScenarioConfig:
-        from mocap.base.tomlconf import apply_overrides
-        return scenario_from_table(apply_overrides(self.table, [f"{self.param}={value!r}"]),
-                                   source=f"{self.source} ({self.param}={value:g})")
+    @property
+    def workers(self) -> int:
+        return 1 if self.executor is None else self.executor.workers
+
+    def cell(self, value: float) -> Cell:
+        if self._seed is None:  # every landing of the sweep uses the scenario's seed
+            self._seed = scenario_from_table(self.table, source=self.source).seed
+        return Cell(self.table, self.source, ((self.param, value),), self._seed)
 
     def run(self, values: Iterable[float]) -> list[Trial]:
         vals = [round(v, 9) for v in values]
         todo = [v for v in dict.fromkeys(vals) if v not in self.cache]
-        scns = [self.scenario(v) for v in todo]  # config errors surface here, in this process
-        if self.pool is None or len(todo) < 2:
-            results = [_land(s) for s in scns]
+        cells = [self.cell(v) for v in todo]
+        check_cells(cells)  # config errors surface here, in this process
+        if self.executor is None:
+            results = [CellResult(i, run_cell(c)) for i, c in enumerate(cells)]
         else:
-            results = list(self.pool.map(_land, scns))
+            results = self.executor.map(run_cell, cells)
         for v, r in zip(todo, results, strict=True):
-            self.cache[v] = Trial(v, r.landed, r.outcome.name.lower(), r.landing_time_s)
+            if not r.ok:
+                raise CellFailed(f"{self.param}={v:g}: {r.error}")
+            row = r.value
+            self.cache[v] = Trial(v, row["landed"], row["outcome"], row["landing_time_s"])
         return [self.cache[v] for v in vals]
 
 
 def sweep(table: dict[str, Any], param: str, lo: float, hi: float, tol: float,
-          source: str = "<scenario>", pool: cf.Executor | None = None,
+          source: str = "<scenario>", executor: Executor | None = None,
           progress: Callable[[float, str], None] | None = None,
-          evaluator: Evaluator | None = None) -> SweepResult:
-    """Largest ``param`` in [lo, hi] whose landing and its ``param − tol`` neighbour succeed."""
+          evaluator: Evaluator | None = None, points: int | None = None) -> SweepResult:
+    """Largest ``param`` in [lo, hi] whose landing and its ``param − tol`` neighbour succeed.
+
+    ``points``: values probed per round (default: half the executor's workers, at least 1).
+    """
     if not hi > lo:
         raise ValueError(f"--hi ({hi:g}) must be above --lo ({lo:g})")
     if not tol > 0.0:
         raise ValueError(f"--tol must be > 0, got {tol:g}")
-    ev = evaluator if evaluator is not None else Evaluator(table, param, source, pool)
-    rounds = max(1, math.ceil(math.log2((hi - lo) / tol)))
+    ev = evaluator if evaluator is not None else Evaluator(table, param, source, executor)
+    k = max(1, points if points is not None else ev.workers // 2)
+    rounds = max(1, math.ceil(math.log((hi - lo) / tol) / math.log(k + 1)))
     done = 0
 
     def report(text: str) -> None:
         if progress is not None:
             progress(min(1.0, done / (rounds + 1)), text)
-
-    def passes(v: float) -> bool:
-        a, b = ev.run([v, max(lo, v - tol)])
-        return a.landed and b.landed
 
     report(f"{param} in [{lo:g}, {hi:g}]")
     # bracket: lo (with its neighbour lo + tol as the confirmation) and hi
@@ -118,28 +128,23 @@ def sweep(table: dict[str, Any], param: str, lo: float, hi: float, tol: float,
     else:
         a, b = lo, hi
         while b - a > tol:
-            m = 0.5 * (a + b)
-            report(f"{param} in [{a:.3g}, {b:.3g}] trying {m:.3g}")
-            if passes(m):
-                a = m
+            # no more probes than the bracket has tolerance steps inside it
+            n = max(1, min(k, int((b - a) / tol) - 1))
+            probes = [a + (b - a) * j / (n + 1) for j in range(1, n + 1)]
+            report(f"{param} in [{a:.3g}, {b:.3g}] trying "
+                   + ", ".join(f"{m:.3g}" for m in probes))
+            trials = ev.run([v for m in probes for v in (m, max(lo, m - tol))])
+            passed = [trials[2 * j].landed and trials[2 * j + 1].landed for j in range(n)]
+            first_fail = next((j for j, ok in enumerate(passed) if not ok), None)
+            if first_fail is None:
+                a = probes[-1]
             else:
-                b = m
+                b = probes[first_fail]
+                if first_fail > 0:
+                    a = probes[first_fail - 1]
             done += 1
         best = a
     done = rounds + 1
     report(f"{param} max {best if best is None else round(best, 4)}")
     t_best = ev.cache[round(best, 9)].landing_time_s if best is not None else None
     return SweepResult(param, lo, hi, tol, best, t_best, list(ev.cache.values()))
-
-
-def progress_bar(stream) -> Callable[[float, str], None]:
-    """A one-line progress bar on ``stream`` (stderr in the CLI)."""
-
-    def show(frac: float, text: str) -> None:
-        n = int(round(20 * frac))
-        stream.write(f"\r[{'#' * n}{'-' * (20 - n)}] {100 * frac:3.0f}% {text:<50.50}")
-        if frac >= 1.0:
-            stream.write("\n")
-        stream.flush()
-
-    return show

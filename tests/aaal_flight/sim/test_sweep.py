@@ -2,7 +2,9 @@
 the sim/sweep/table commands end to end on short scenarios."""
 
 import json
+import threading
 from pathlib import Path
+from types import SimpleNamespace
 
 import pytest
 
@@ -92,3 +94,49 @@ def test_that_every_command_has_help(cmd, capsys):
     with pytest.raises(SystemExit) as exc:
         main([cmd, "--help"])
     assert exc.value.code == 0 and "usage" in capsys.readouterr().out
+
+
+class BatchRecorder(ThresholdEvaluator):
+    """Records how many landings each round asks for at once."""
+
+    def __init__(self, limit, workers):
+        super().__init__(limit)
+        self.executor = SimpleNamespace(workers=workers)  # only its worker count is read
+        self.batches = []
+
+    def run(self, values):
+        values = list(values)
+        self.batches.append(len(values))
+        return super().run(values)
+
+
+@pytest.mark.parametrize("workers", [4, 6, 8])
+@pytest.mark.parametrize("limit", [0.37, 1.234, 2.9])
+def test_that_n_workers_evaluate_n_landings_per_round_and_find_the_same_limit(workers, limit):
+    two = BatchRecorder(limit, 2)
+    many = BatchRecorder(limit, workers)
+    res2 = sweep({}, "carrier.omega_rad_s", 0.2, 3.6, 0.05, evaluator=two)
+    resn = sweep({}, "carrier.omega_rad_s", 0.2, 3.6, 0.05, evaluator=many)
+    assert set(two.batches[1:]) == {2}  # one value and its neighbour per round
+    assert max(many.batches[1:]) == workers  # workers / 2 values, each with its neighbour
+    assert len(many.batches) < len(two.batches)
+    assert limit - 0.05 <= resn.best_value <= limit
+    assert abs(resn.best_value - res2.best_value) <= 0.05
+
+
+def test_that_the_table_rows_run_at_once(monkeypatch, capsys):
+    import aaal_flight.sim.sweep as sweep_mod
+    from aaal_flight.sim.sweep import SweepResult
+
+    n_rows = len(TABLES[1].rows)
+    # every row's sweep waits for all the others: rows run one after another never get past
+    barrier = threading.Barrier(n_rows, timeout=60)
+
+    def fake_sweep(table, param, lo, hi, tol, **kw):
+        barrier.wait()
+        return SweepResult(param, lo, hi, tol, 1.0, 4.0)
+
+    monkeypatch.setattr(sweep_mod, "sweep", fake_sweep)
+    assert main(["table", "1", "--json", "--jobs", "1"]) == 0
+    rows = json.loads(capsys.readouterr().out)
+    assert [r["max_omega_rad_s"] for r in rows] == [1.0] * n_rows
