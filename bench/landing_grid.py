@@ -7,30 +7,26 @@ extends it. This script runs every (ω, seed) of a grid for the chosen rows of a
 and prints, per row, the outcome of each landing and the share landed — the figure to compare
 two versions of the controller by. Rows are named by their label (``aaal table`` prints
 them), e.g. ``"HARMONIC+SHC (acquisition)"``; ``--set`` applies to every row after the row's own
-overrides (so it can also undo one of them). Progress on stderr; both cores.
+overrides (so it can also undo one of them). Each row is one call of ``aaal grid`` (its tidy
+table is kept with ``--out DIR``); ``--jobs``/``--scheduler`` are passed on.
 """
 
 from __future__ import annotations
 
 import argparse
-import concurrent.futures as cf
+import csv
 import json
+import subprocess
 import sys
+import tempfile
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
 
-from aaal_flight.sim.runner import SimResult, run_landing  # noqa: E402
-from aaal_flight.sim.scenario import ScenarioConfig, scenario_from_table  # noqa: E402
-from aaal_flight.sim.sweep import default_jobs, progress_bar  # noqa: E402
 from aaal_flight.sim.tables import TABLES, TableRow  # noqa: E402
-from mocap.base.tomlconf import apply_overrides, read_toml  # noqa: E402
 
 DEFAULT_ROWS = ("HARMONIC+SHC (acquisition)", "HARMONIC+AHC (acquisition)")
-
-
-def _land(scn: ScenarioConfig) -> SimResult:
-    return run_landing(scn, record=False)
 
 
 def _list_of(kind: type, what: str):
@@ -45,6 +41,10 @@ def _list_of(kind: type, what: str):
 
 _floats = _list_of(float, "numbers")
 _ints = _list_of(int, "integers")
+
+
+def _float(text: str) -> float | None:
+    return float(text) if text else None
 
 
 def _find_rows(number: int, labels: list[str]) -> list[TableRow]:
@@ -69,36 +69,45 @@ def main() -> int:
                     help="scenario seeds, comma-separated (default 1,2,3,4)")
     ap.add_argument("--set", dest="overrides", action="append", default=[],
                     metavar="KEY=VALUE", help="scenario override for every row (repeatable)")
-    ap.add_argument("--jobs", type=int, default=None, help="worker processes (default: 2)")
+    ap.add_argument("--jobs", default="auto", help="local worker processes (default: auto)")
+    ap.add_argument("--scheduler", default=None, metavar="ADDRESS",
+                    help="run on an existing Dask cluster instead (see aaal grid --help)")
+    ap.add_argument("--out", default=None, metavar="DIR",
+                    help="keep each row's tidy table as DIR/row<N>.csv/.parquet")
     ap.add_argument("--json", action="store_true", help="print the rows as a JSON list")
     args = ap.parse_args()
 
     spec = TABLES[args.table]
     rows = _find_rows(args.table, args.rows or list(DEFAULT_ROWS))
-    base = read_toml(spec.scenario)
-    cells = [(row, w, seed) for row in rows for w in args.omegas for seed in args.seeds]
-    scns = []
-    for row, w, seed in cells:  # config errors surface here, before any landing runs
-        table = apply_overrides(base, [*row.settings(), *args.overrides,
-                                       f"carrier.omega_rad_s={w!r}", f"seed={seed}"])
-        scns.append(scenario_from_table(table, source=str(spec.scenario)))
-    show = progress_bar(sys.stderr)
-    results: list[SimResult] = []
-    with cf.ProcessPoolExecutor(args.jobs or default_jobs()) as pool:
-        for r in pool.map(_land, scns):
-            results.append(r)
-            show(len(results) / len(scns), f"{len(results)}/{len(scns)} landings")
-
+    where = ["--scheduler", args.scheduler] if args.scheduler else ["--jobs", str(args.jobs)]
     out = []
-    for row in rows:
-        mine = [(w, s, r) for (rw, w, s), r in zip(cells, results, strict=True) if rw is row]
-        out.append({
-            "row": row.label, "overrides": list(row.overrides) + list(args.overrides),
-            "landed": sum(r.landed for _, _, r in mine), "runs": len(mine),
-            "cells": [{"omega_rad_s": w, "seed": s, "outcome": r.outcome.name.lower(),
-                       "landing_time_s": r.landing_time_s,
-                       "touchdown_error_m": r.touchdown_error_m} for w, s, r in mine],
-        })
+    with tempfile.TemporaryDirectory() as tmp:
+        out_dir = Path(args.out) if args.out else Path(tmp)
+        for i, row in enumerate(rows):
+            sets = [a for s in [*row.settings(), *args.overrides] for a in ("--set", s)]
+            base = out_dir / f"row{i}"
+            cmd = [sys.executable, "-m", "aaal_flight", "grid", str(spec.scenario), *sets,
+                   "--param", "carrier.omega_rad_s=" + ",".join(map(repr, args.omegas)),
+                   "--seeds", ",".join(map(str, args.seeds)), "--out", str(base), "--json",
+                   *where]
+            print(f"{row.label}: aaal grid ... ({len(args.omegas) * len(args.seeds)} "
+                  "landings)", file=sys.stderr)
+            proc = subprocess.run(cmd, cwd=ROOT, stdout=subprocess.PIPE, text=True, check=False)
+            if proc.returncode not in (0, 1):  # 1: some cells are error rows, still a result
+                raise SystemExit(f"landing_grid: aaal grid exited {proc.returncode} for "
+                                 f"{row.label!r}")
+            summary = json.loads(proc.stdout)
+            with open(summary["csv"], newline="") as fh:
+                cells = list(csv.DictReader(fh))
+            out.append({
+                "row": row.label, "overrides": list(row.overrides) + list(args.overrides),
+                "landed": summary["landed"], "runs": summary["done"],
+                "cells": [{"omega_rad_s": float(c["carrier.omega_rad_s"]),
+                           "seed": int(c["seed"]), "outcome": c["outcome"],
+                           "landing_time_s": _float(c["landing_time_s"]),
+                           "touchdown_error_m": _float(c["touchdown_error_m"])}
+                          for c in cells],
+            })
     if args.json:
         print(json.dumps(out))
         return 0

@@ -86,9 +86,16 @@ class Executor:
         self.close(cancel=exc_type is not None)
 
 
-def _ignore_sigint() -> None:
-    # Ctrl-C is the parent's to handle: it keeps the rows done and stops the workers.
+def _worker_init() -> None:
+    """Every local worker process: Ctrl-C is the parent's to handle (it keeps the rows done
+    and stops the workers), and numpy's BLAS runs on one thread. A landing does only small
+    vector algebra; OpenBLAS's own threads (one per core by default, inherited through fork)
+    then only contend with the other workers: measured with bench/grid_scaling.py, two workers
+    ran each landing 2–4 times slower than one until this was set (Dask's nanny sets the
+    same through OMP_NUM_THREADS/OPENBLAS_NUM_THREADS=1)."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    from threadpoolctl import threadpool_limits
+    threadpool_limits(limits=1)
 
 
 def _noop(_: int) -> int:
@@ -111,7 +118,7 @@ class LocalExecutor(Executor):
 
     @staticmethod
     def _new_pool(n: int) -> cf.ProcessPoolExecutor:
-        pool = cf.ProcessPoolExecutor(n, initializer=_ignore_sigint)
+        pool = cf.ProcessPoolExecutor(n, initializer=_worker_init)
         # start every worker now, from the calling thread: forking later from a thread of
         # ``aaal table`` could copy a lock held by another thread
         list(pool.map(_noop, range(n)))
@@ -145,7 +152,7 @@ class LocalExecutor(Executor):
             if self._closed:
                 raise ExecutorClosed("the executor was closed")
             for _ in items:
-                pools.append(cf.ProcessPoolExecutor(1, initializer=_ignore_sigint))
+                pools.append(cf.ProcessPoolExecutor(1, initializer=_worker_init))
             self._isolated.update(pools)
         try:
             futs = [p.submit(fn, arg) for p, (_, arg) in zip(pools, items, strict=True)]

@@ -291,20 +291,21 @@ def envelope_corners(table: dict[str, Any], source: str) -> dict[str, tuple[str,
     """The plant corners of ``--envelope``: name → scenario overrides, ``nominal`` first.
 
     Issue 17 (the PX4-faithful plant) owns the list: when ``aaal_flight.sim.envelope``
-    provides ``corners(table, source)`` it is used. Until then, the corners this plant has
-    keys for: real mass ±25 % and hover thrust ±15 % unknown to the controller (the
-    ``[controller.vehicle]`` model stays nominal), motor lag 20 and 80 ms, and one combined
-    corner (+25 % mass, 80 ms motors).
+    provides ``corners(scn) -> [(name, overrides), ...]`` it is used. Until then, the corners
+    this plant has keys for, named as there: real mass ±25 % and hover thrust ±15 % unknown to
+    the controller (the ``[controller.vehicle]`` model stays nominal), motor lag 20 and 80 ms,
+    and one combined corner (+25 % mass, 80 ms motors).
     """
+    from aaal_flight.sim.scenario import scenario_from_table
+
+    scn = scenario_from_table(table, source=source)
     try:
         from aaal_flight.sim.envelope import corners  # type: ignore[import-not-found]
     except ImportError:
         pass
     else:
-        return dict(corners(table, source))
-    from aaal_flight.sim.scenario import scenario_from_table
-
-    f = scenario_from_table(table, source=source).follower
+        return {name: tuple(over) for name, over in corners(scn)}
+    f = scn.follower
 
     def mass(scale: float) -> tuple[str, ...]:
         # this plant's thrust is relative to its own weight: a heavier vehicle on the same
@@ -318,9 +319,9 @@ def envelope_corners(table: dict[str, Any], source: str) -> dict[str, tuple[str,
 
     return {
         "nominal": (),
-        "mass+25%": mass(1.25), "mass-25%": mass(0.75),
-        "hover+15%": hover(1.15), "hover-15%": hover(0.85),
-        "motor20ms": ("follower.thrust_tau_s=0.02",),
-        "motor80ms": ("follower.thrust_tau_s=0.08",),
+        "motor_20ms": ("follower.thrust_tau_s=0.02",),
+        "motor_80ms": ("follower.thrust_tau_s=0.08",),
+        "mass_+25%": mass(1.25), "mass_-25%": mass(0.75),
+        "hover_+15%": hover(1.15), "hover_-15%": hover(0.85),
         "combined": (*mass(1.25), "follower.thrust_tau_s=0.08"),
     }

@@ -8,6 +8,7 @@ import signal
 import subprocess
 import sys
 import time
+import types
 from pathlib import Path
 
 import dask
@@ -170,3 +171,24 @@ def test_that_aaal_grid_has_help(capsys):
     with pytest.raises(SystemExit) as exc:
         main(["grid", "--help"])
     assert exc.value.code == 0 and "--scheduler" in capsys.readouterr().out
+
+
+def test_that_the_envelope_adds_every_plant_corner_nominal_first(tmp_path, capsys):
+    rc = main(["grid", QUICK, "--param", "carrier.omega_rad_s=1.0", "--envelope",
+               "--out", str(tmp_path / "g"), "--json", "--jobs", "2"])
+    summary = json.loads(capsys.readouterr().out)
+    rows = pq.read_table(tmp_path / "g.parquet").to_pylist()
+    names = list(summary["corners"])
+    assert rc == 0 and names[0] == "nominal" and len(names) == len(set(names)) > 2
+    assert [r["corner"] for r in rows] == names  # one seed: one row per corner, in order
+    assert [g["corner"] for g in summary["groups"]] == names
+    nominal = comparable(rows[:1])[0]
+    assert any({**r, "corner": "nominal"} != nominal for r in comparable(rows[1:]))
+
+
+def test_that_the_envelope_is_the_plant_modules_list_when_there_is_one(monkeypatch):
+    fake = types.ModuleType("aaal_flight.sim.envelope")
+    fake.corners = lambda scn: [("nominal", ()), ("slow", (f"physics_hz={scn.physics_hz * 2}",))]
+    monkeypatch.setitem(sys.modules, "aaal_flight.sim.envelope", fake)
+    assert grid.envelope_corners(read_toml(QUICK), QUICK) == {
+        "nominal": (), "slow": ("physics_hz=1000.0",)}
