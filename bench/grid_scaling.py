@@ -177,7 +177,7 @@ def main() -> int:
                                                  - by["local", 2]["overhead_per_cell_s"])
         out["dask_extra_dispatch_per_cell_s"] = (by["dask", 2]["dispatch_per_cell_s"]
                                                  - by["local", 2]["dispatch_per_cell_s"])
-    out["quick_cpu_per_cell_s"] = by["local", 1]["in_cell_s"] / len(cells)
+    out["quick_cpu_per_cell_s"] = by["local", 1]["cpu_per_cell_s"]
     out["camera_cpu_per_cell_s"] = t_cam
     if args.json:
         print(json.dumps(out))
@@ -204,8 +204,8 @@ def main() -> int:
               f"{1000 * out['dask_extra_overhead_per_cell_s']:.1f} ms in the grid, "
               f"{1000 * out['dask_extra_dispatch_per_cell_s']:.2f} ms without landings")
     if t_cam is not None:
-        print(f"CPU per landing: quick (mocap, KF) {out['quick_cpu_per_cell_s']:.3f} s "
-              f"(in-cell wall, 1 worker); Table 2 camera row at ω 1.5 {t_cam:.2f} s")
+        print(f"CPU per landing: quick (mocap, KF) {out['quick_cpu_per_cell_s']:.3f} s; "
+              f"Table 2 camera (acquisition row, ω 1.5) {t_cam:.2f} s")
     print(f"same rows on every path: {'yes' if out['same_rows'] else 'NO'}")
     return 0 if out["same_rows"] else 1
 
