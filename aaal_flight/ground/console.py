@@ -33,7 +33,7 @@ ALIASES: dict[str, CommandKind] = {
 HELP = ("commands: start | hold | abort | land | disarm | kill (then: confirm TOKEN) | "
         "help | quit")
 
-LEAVES = ("telemetry", "event", "ack", "status")
+LEAVES = ("telemetry", "event", "ack", "status", "mocap")
 
 # A session must stay up this long (or reconnect_max_s, if longer) before the backoff starts
 # again from reconnect_min_s: see Backoff.session_ended.
@@ -182,6 +182,12 @@ class ConsoleCore:
             return head
         if leaf == "status":
             return f"* vehicle {doc.get('vehicle')} {'online' if doc.get('online') else 'OFFLINE'}"
+        if leaf == "mocap":  # one bridge's status (mocap/bridges/status.py), about 1 Hz
+            st = doc["status"]
+            bodies = "; ".join(f"{b['body']} {b['rate_hz']:.0f} Hz" for b in st["bodies"])
+            bad = " ".join(f"{k} {v}" for k, v in sorted(st["counters"].items()) if v)
+            return f"~ mocap {st['bridge']} {st['state']}: {bodies or 'no bodies'}" + (
+                f"  [{bad}]" if bad else "")
         return f"? {leaf}: {doc}"
 
 

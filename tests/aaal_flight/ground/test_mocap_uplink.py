@@ -63,3 +63,20 @@ async def test_that_bridge_status_is_published_on_the_ground_link(broker: Broker
     assert doc["status"]["counters"] == {"malformed_frame": 2}
     assert doc["status"]["bodies"][0]["publisher_id"] == 7
     assert proc.returncode == 0 and '"bridge": "natnet"' in out
+
+
+def test_that_the_console_shows_a_bridge_status_line() -> None:
+    from aaal_flight.ground.console import ConsoleCore
+    from aaal_flight.ground.mocap_uplink import mocap_payload
+    from aaal_flight.ground.schema import encode
+    from mocap.bridges.status import to_dict
+
+    book = StatusBook("natnet", "natnet")
+    for k in range(100):
+        book.published("follower", 7, k / 100, k / 100)
+    book.count("malformed_frame", 3)
+    book.set_state("streaming")
+    core = ConsoleCore(first_seq=1)
+    (line,) = core.handle_message("mocap", encode(mocap_payload("f", to_dict(book.snapshot(1.0)))))
+    assert line == "~ mocap natnet streaming: follower 100 Hz  [malformed_frame 3]"
+    assert core.handle_message("mocap", b'{"v": 1, "status": 5}')[0].startswith("! bad mocap")
