@@ -5,6 +5,7 @@
 
 A recording holds one :func:`mocap.streams.schema.to_json` line per accepted sample, in arrival
 order.
+Replay publishes a bridge status (``<prefix>/_bridges/replay/status``) like every bridge.
 Replay re-bases capture times onto the local clock (``t_new = t_start + (t − t_first) /
 speed``) and publishes each body under a fresh publisher id, so a replay is never confused
 with the live publisher it was recorded from.
@@ -23,6 +24,7 @@ from pathlib import Path
 from typing import IO
 
 from mocap.base.tomlconf import ConfigError, load
+from mocap.bridges.status import StatusBook, StatusPublisher, StatusTicker
 from mocap.streams.schema import MocapDecodeError, PoseMessage, from_json, to_json
 from mocap.streams.zenoh_io import PosePublisher, PoseSubscriber, ZenohConfig, open_session
 
@@ -131,7 +133,21 @@ def main(argv: list[str] | None = None) -> int:
             deadline = time.monotonic() + a.match_timeout_s
             while not all(p.matched for p in pubs.values()) and time.monotonic() < deadline:
                 time.sleep(0.01)
-            n = play(msgs, lambda m: pubs[m.body].publish_message(m), speed=a.speed)
+            # The replay shows in aaal mocap-status like any bridge (kind "replay").
+            book = StatusBook("replay", "replay")
+            book.set_state("streaming", str(a.file))
+            ticker = StatusTicker(book, StatusPublisher(session, "replay", cfg.zenoh.keys), 1.0)
+
+            def publish(m: PoseMessage) -> None:
+                out = pubs[m.body].publish_message(m)
+                now = time.monotonic()
+                book.published(out.body, out.publisher_id, out.t_capture_s, now,
+                               occluded=out.occluded)
+                ticker.tick(now)
+
+            n = play(msgs, publish, speed=a.speed)
+            book.set_state("done", str(a.file))
+            ticker.final(time.monotonic())
             time.sleep(0.05)  # let the last express puts leave
     finally:
         session.close()

@@ -13,7 +13,9 @@ import pytest
 
 from mocap.base.ports import free_tcp_port
 from mocap.bridges.replay import Recorder, play, read_recording, rebase
-from mocap.streams.schema import MocapDecodeError, PoseMessage, to_json
+from mocap.bridges.status import all_status_key
+from mocap.bridges.status import decode as decode_status
+from mocap.streams.schema import KeyConfig, MocapDecodeError, PoseMessage, to_json
 from mocap.streams.zenoh_io import PosePublisher, PoseSubscriber, loopback_config, open_session
 from tests.mocap.conftest import wait_until
 
@@ -69,8 +71,11 @@ def test_that_a_recorded_live_stream_replays_onto_zenoh(tmp_path: Path) -> None:
         path = tmp_path / "run.jsonl"
         path.write_text(buf.getvalue())
 
-        # Replay with the CLI into a fresh subscriber.
+        # Replay with the CLI into a fresh subscriber; its status is published like a bridge's.
         sub2 = PoseSubscriber(a)
+        statuses: list = []
+        ss = a.declare_subscriber(all_status_key(KeyConfig()),
+                                  lambda s: statuses.append(decode_status(s.payload.to_bytes())))
         proc = subprocess.run(
             [sys.executable, "-m", "mocap.bridges.replay", "play", str(path),
              "--speed", "4", "--json",
@@ -86,6 +91,10 @@ def test_that_a_recorded_live_stream_replays_onto_zenoh(tmp_path: Path) -> None:
         c = sub2.body_counters("carrier")
         assert c.dropped == 0 and c.out_of_order == 0
         assert last.p_enu_m == recorded[-1].p_enu_m
+        assert wait_until(lambda: statuses and statuses[-1].state == "done")
+        (body,) = statuses[-1].bodies
+        assert body.published == len(recorded) and body.publisher_id == last.publisher_id
+        ss.undeclare()
     finally:
         b.close()
         a.close()
