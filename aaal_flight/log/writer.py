@@ -9,15 +9,17 @@ A flight directory holds
   with their reasons, vehicle commands and their results, errors, the summary.
 * ``meta.json`` — the configuration and versions, written first.
 
-What survives what: each row is handed to the OS as soon as it is written (line-buffered
-files), so a Ctrl-C, a crash or a SIGKILL of the app loses nothing already written — the OS
-still holds it. An ``fsync`` every ``fsync_period_s``, in a thread of its own (on an SD card an
-fsync can block for hundreds of milliseconds: never in the control loop), bounds what a power
-cut or a kernel crash can take to that period. A disk that fails mid-run (full, unplugged)
-raises on write: the log marks itself failed, counts the lost rows and never raises into the
-control loop — the flight goes on, the app tells the operator over the ground link and puts
-:attr:`FlightLog.failed` in the flight's result. A field that JSON cannot hold is written as
-its ``str()``; it never stops the log.
+What survives what: the control loop only queues; the writer thread hands each row to the OS
+as soon as it takes it (line-buffered files), so a Ctrl-C, a crash or a SIGKILL of the app loses
+at most the rows still queued (:meth:`FlightLog.wait_written` waits for them) — the OS holds
+the rest. No write, open or fsync runs on the loop's thread: on an SD card one can block for
+hundreds of milliseconds. An ``fsync`` every ``fsync_period_s`` bounds what a power cut or a
+kernel crash can take to that period; ``meta.json`` and the directory itself are fsynced when
+the log starts. A disk that fails mid-run (full, unplugged, EIO on write or on fsync) marks the
+log failed, counts the lost rows and never raises into the control loop — the flight goes on,
+the app tells the operator over the ground link and puts :attr:`FlightLog.failed` in the
+flight's result. A field that JSON cannot hold is written as its ``str()``; it never stops the
+log.
 """
 
 from __future__ import annotations
@@ -28,6 +30,7 @@ import math
 import os
 import threading
 import time
+from collections import deque
 from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any
@@ -79,26 +82,42 @@ def flatten(prefix: str, v: Any, out: dict[str, Any]) -> None:
 
 
 class FlightLog:
-    """Incremental writer of one flight directory. Never raises from :meth:`tick`/:meth:`event`."""
+    """Incremental writer of one flight directory. Never raises from :meth:`tick`/:meth:`event`.
+
+    :meth:`tick` and :meth:`event` only queue (a row is copied, an event line encoded, so later
+    changes to the caller's data do not leak in); one writer thread opens the files, writes
+    ``meta.json`` (fsynced, and the directory with it, so the files exist after a power cut),
+    writes the rows as they come and fsyncs every ``fsync_period_s``. A write or fsync that
+    fails (disk full, EIO) marks the log failed: :attr:`failed` says why, later rows are
+    counted in :attr:`lost_rows`. ``fsync`` is ``os.fsync`` (a test may pass one that fails, as
+    a dying SD card does).
+    """
 
     def __init__(self, directory: str | Path, meta: Mapping[str, Any] | None = None,
-                 fsync_period_s: float = 1.0, clock: Callable[[], float] = time.monotonic) -> None:
+                 fsync_period_s: float = 1.0, clock: Callable[[], float] = time.monotonic,
+                 *, fsync: Callable[[int], None] = os.fsync, queue_len: int = 65536) -> None:
         self.dir = Path(directory)
         self.dir.mkdir(parents=True, exist_ok=True)
         self._clock = clock
+        self._fsync = fsync
         self.fsync_period_s = fsync_period_s
         self.failed: str | None = None  # why writing stopped, if it did
         self.rows = 0
         self.lost_rows = 0
-        self._stop_sync = threading.Event()
-        (self.dir / META).write_text(json.dumps(_jsonable(dict(meta or {})), indent=1))
-        self._ticks = open(self.dir / TICKS, "w", buffering=1, newline="")  # noqa: SIM115
-        self._events = open(self.dir / EVENTS, "w", buffering=1)  # noqa: SIM115
+        self.fsyncs = 0
+        self._meta = json.dumps(_jsonable(dict(meta or {})), indent=1)
+        self._queue: deque[tuple[str, Any]] = deque()
+        self._queue_len = queue_len
+        self._busy = False  # the writer holds items taken from the queue
+        self._stop = False
+        self._cv = threading.Condition()
+        self._ticks: Any = None
+        self._events: Any = None
         self._writer: csv.DictWriter | None = None
         self._fields: list[str] = []
-        self._sync_thread = threading.Thread(target=self._sync_loop, name="flight-log-fsync",
-                                             daemon=True)
-        self._sync_thread.start()
+        self._thread = threading.Thread(target=self._run, name="flight-log-writer",
+                                        daemon=True)
+        self._thread.start()
 
     @property
     def ticks_path(self) -> Path:
@@ -110,56 +129,138 @@ class FlightLog:
 
     def tick(self, row: Mapping[str, Any]) -> None:
         """One control tick; the first row fixes the columns (later extra keys are dropped)."""
-        if self.failed:
-            self.lost_rows += 1
-            return
-        try:
-            if self._writer is None:
-                self._fields = list(row)
-                self._writer = csv.DictWriter(self._ticks, fieldnames=self._fields,
-                                              extrasaction="ignore")
-                self._writer.writeheader()
-            self._writer.writerow(row)
-            self.rows += 1
-        except (OSError, ValueError) as exc:
-            self._fail(exc)
+        self._put("tick", dict(row))
 
     def event(self, kind: str, t_s: float, **fields: Any) -> None:
         """One event line ``{"t_s", "kind", ...}``."""
         if self.failed:
             return
-        line = json.dumps(_jsonable({"t_s": t_s, "kind": kind, **fields}), default=str)
         try:
-            self._events.write(line + "\n")
-        except (OSError, ValueError) as exc:
+            line = json.dumps(_jsonable({"t_s": t_s, "kind": kind, **fields}), default=str)
+        except (TypeError, ValueError) as exc:  # e.g. a circular structure: say so, go on
+            line = json.dumps({"t_s": t_s, "kind": kind, "unencodable": str(exc)})
+        self._put("event", line)
+
+    def _put(self, kind: str, item: Any) -> None:
+        with self._cv:
+            if self.failed or len(self._queue) >= self._queue_len:
+                if kind == "tick":
+                    self.lost_rows += 1
+                return
+            self._queue.append((kind, item))
+            self._cv.notify()
+
+    def wait_written(self, timeout_s: float = 5.0) -> bool:
+        """Block until everything queued so far is written (True) or ``timeout_s`` passed."""
+        with self._cv:
+            return self._cv.wait_for(lambda: not (self._queue or self._busy) or
+                                     not self._thread.is_alive(), timeout_s)
+
+    # ----- the writer thread -------------------------------------------------------------
+    def _run(self) -> None:
+        try:
+            self._open()
+        except OSError as exc:
             self._fail(exc)
+        next_sync = self._clock() + self.fsync_period_s
+        while True:
+            with self._cv:
+                self._busy = False
+                self._cv.notify_all()
+                self._cv.wait_for(lambda: self._queue or self._stop,
+                                  max(0.0, next_sync - self._clock()))
+                items = list(self._queue)
+                self._queue.clear()
+                self._busy = bool(items)
+                stop = self._stop
+            for kind, item in items:
+                self._write(kind, item)
+            if stop or self._clock() >= next_sync:
+                self._sync()
+                next_sync = self._clock() + self.fsync_period_s
+            if stop:
+                with self._cv:
+                    if self._queue:
+                        continue
+                break
+        self._close_files()
+        with self._cv:
+            self._busy = False
+            self._cv.notify_all()
 
-    def _sync_loop(self) -> None:
-        while not self._stop_sync.wait(self.fsync_period_s):
-            try:
-                for f in (self._ticks, self._events):
-                    f.flush()
-                    os.fsync(f.fileno())
-            except (OSError, ValueError):
-                pass  # a failing disk shows in the writes themselves
+    def _open(self) -> None:
+        meta = self.dir / META
+        with open(meta, "w") as fh:
+            fh.write(self._meta)
+            fh.flush()
+            self._fsync(fh.fileno())
+        self._ticks = open(self.dir / TICKS, "w", buffering=1, newline="")  # noqa: SIM115
+        self._events = open(self.dir / EVENTS, "w", buffering=1)  # noqa: SIM115
+        # The directory entry of each new file is only durable once the directory is synced.
+        fd = os.open(self.dir, os.O_RDONLY)
+        try:
+            self._fsync(fd)
+        finally:
+            os.close(fd)
 
-    def _fail(self, exc: BaseException) -> None:
-        self.failed = f"{type(exc).__name__}: {exc}"
-        self.lost_rows += 1
+    def _write(self, kind: str, item: Any) -> None:
+        if self.failed:
+            if kind == "tick":
+                self._count_lost()
+            return
+        try:
+            if kind == "event":
+                self._events.write(item + "\n")
+                return
+            if self._writer is None:
+                self._fields = list(item)
+                self._writer = csv.DictWriter(self._ticks, fieldnames=self._fields,
+                                              extrasaction="ignore")
+                self._writer.writeheader()
+            self._writer.writerow(item)
+            self.rows += 1
+        except (OSError, ValueError) as exc:
+            self._fail(exc, lost=kind == "tick")
 
-    def close(self) -> None:
-        self._stop_sync.set()
-        self._sync_thread.join(timeout=2.0)
-        for f in (self._ticks, self._events):
-            try:
+    def _sync(self) -> None:
+        if self.failed:
+            return
+        try:
+            for f in (self._ticks, self._events):
                 f.flush()
-                os.fsync(f.fileno())
-            except (OSError, ValueError):
-                pass
+                self._fsync(f.fileno())
+            self.fsyncs += 1
+        except (OSError, ValueError) as exc:
+            # Before, a failing fsync was swallowed: the log looked fine while nothing reached
+            # the disk. It is the disk failing: say so.
+            self._fail(exc, lost=False)
+
+    def _count_lost(self) -> None:
+        with self._cv:
+            self.lost_rows += 1
+
+    def _fail(self, exc: BaseException, *, lost: bool = True) -> None:
+        with self._cv:
+            if self.failed is None:
+                self.failed = f"{type(exc).__name__}: {exc}"
+            if lost:
+                self.lost_rows += 1
+
+    def _close_files(self) -> None:
+        for f in (self._ticks, self._events):
+            if f is None:
+                continue
             try:
                 f.close()
             except OSError:
                 pass
+
+    def close(self) -> None:
+        """Write what is queued, fsync, close (bounded: the writer gets 10 s)."""
+        with self._cv:
+            self._stop = True
+            self._cv.notify_all()
+        self._thread.join(timeout=10.0)
 
     def __enter__(self) -> FlightLog:
         return self
