@@ -3,11 +3,11 @@
 import errno
 import os
 import signal
-import threading
-import time
 import subprocess
 import sys
 import textwrap
+import threading
+import time
 
 import numpy as np
 
