@@ -69,6 +69,18 @@ PARAMS: tuple[ParamSpec, ...] = (
 )
 
 
+# Indoors (issue 16): what EKF2 and commander need to fly on external vision without GNSS.
+# Kept in its own block (values and bounds from PX4's ekf2/commander parameter YAML).
+_INDOOR_PARAMS: tuple[ParamSpec, ...] = (
+    ParamSpec("EKF2_NOAID_TOUT", MAV_PARAM_TYPE_INT32, 5_000_000, 500_000, 10_000_000, "us",
+              "dead-reckoning time after which the horizontal position is no longer valid"),
+    ParamSpec("COM_ARM_WO_GPS", MAV_PARAM_TYPE_INT32, 1, 0, 1, "",
+              "1: arming allowed without GPS; 0: GPS required (refused indoors)"),
+    ParamSpec("COM_RCL_EXCEPT", MAV_PARAM_TYPE_INT32, 0, 0, 31, "",
+              "RC-loss failsafe exceptions: bit 0 mission, 1 hold, 2 offboard"),
+)
+PARAMS = (*PARAMS, *_INDOOR_PARAMS)
+
 class ParamError(KeyError):
     """Unknown parameter name or index."""
 

@@ -32,6 +32,10 @@ class FlightMode(enum.Enum):
     RTL = (MainMode.AUTO, AutoSubMode.RTL)
     LAND = (MainMode.AUTO, AutoSubMode.LAND)
     OFFBOARD = (MainMode.OFFBOARD, 0)
+    # PX4's failsafe "Descend" (land without a position estimate: level, vertical speed only).
+    # On the wire PX4 reports it as AUTO LAND (get_px4_custom_mode); the third element only
+    # keeps the two apart here.
+    DESCEND = (MainMode.AUTO, AutoSubMode.LAND, "descend")
 
     @property
     def main(self) -> int:

@@ -16,6 +16,15 @@ PX4 rules kept (commander/navigator behaviour as documented for PX4 v1.14/1.15):
   without a takeoff.
 * Takeoff climbs to ``MIS_TAKEOFF_ALT`` above the surface at ``MPC_TKO_SPEED`` then holds;
   Land descends at ``MPC_LAND_SPEED``; Hold keeps the position it was entered at.
+* Mode requirements (commander's ``mode_requirements.cpp``, multicopter): Hold needs a local and
+  a global position, Takeoff a local position, RTL local + global + home, Land a local
+  position, Descend and Offboard-attitude only the attitude. Arming is refused when the current
+  mode cannot run ("Preflight Fail: No valid local position estimate") or is Land/RTL/Descend;
+  switching to a mode that cannot run is refused; a mode that stops being able to run falls
+  back Hold → RTL → Land → Descend (failsafe ``checkModeFallback`` and the action chain of
+  ``framework.cpp``), and returns to the intended mode when it can run again.
+* The position controller and the telemetry use EKF2's estimate (:mod:`sim_stub.px4_estimator`),
+  never the plant's truth: indoors it comes from the external vision the vehicle receives.
 """
 
 from __future__ import annotations
@@ -28,6 +37,7 @@ import numpy as np
 
 from mocap.base.frames import quat_from_yaw, quat_to_rotmat
 from sim_stub.params import ParamStore
+from sim_stub.px4_estimator import Ekf2Position, GeoOrigin
 from sim_stub.position_controller import (
     PositionController,
     PositionSetpoint,
@@ -138,6 +148,9 @@ class Px4Vehicle:
     rules: VehicleRules = field(default_factory=VehicleRules)
     p0_enu_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
     yaw0_rad: float = 0.0
+    # False (the default): indoors, position from external vision only; True: GPS-aided
+    gps: bool = False
+    gps_origin: GeoOrigin = GeoOrigin(47.397742, 8.545594, 488.0)  # PX4 SITL's home
 
     def __post_init__(self) -> None:
         # The controller's hover thrust must be the plant's, as PX4's estimate converges to it.
@@ -154,14 +167,19 @@ class Px4Vehicle:
         self.landed = True
         self.crashed: str | None = None
         self.events: list[Event] = []
-        self.home_enu_m = np.array(self.p0_enu_m, dtype=float)
+        self.nav = Ekf2Position(self.params, gps=self.gps, gps_origin=self.gps_origin)
+        self.nav.step(0.0, st.p_enu_m, st.v_enu_m_s, armed=False)
+        # STATUSTEXTs PX4 would send (severity, text), drained by the MAVLink edge
+        self.statustexts: list[tuple[int, str]] = []
+        # the mode a failsafe fallback left (PX4's user-intended mode), to return to
+        self._intended: FlightMode | None = None
         self.t_s = 0.0
         self._surface = Ground(float(self.p0_enu_m[2]))
         self._contact_since: float | None = 0.0
         self._t_armed = 0.0
         self._took_off = False
         self._t_landed: float | None = 0.0
-        self._hold_p: np.ndarray = self.home_enu_m.copy()
+        self._hold_p: np.ndarray = np.array(self.p0_enu_m, dtype=float)
         self._hold_yaw = self.yaw0_rad
         self._takeoff_z = 0.0
         self._sp_times: list[float] = []
@@ -176,6 +194,11 @@ class Px4Vehicle:
     @property
     def state(self) -> QuadrotorState:
         return self.quad.state
+
+    @property
+    def home_enu_m(self) -> np.ndarray | None:
+        """PX4's home (local ENU), or None while it is not set (indoors before an origin)."""
+        return None if self.nav.home is None else self.nav.home.p_enu_m.copy()
 
     @property
     def yaw_enu_rad(self) -> float:
@@ -216,6 +239,12 @@ class Px4Vehicle:
             return self._deny(t_s, "arm: not landed")
         if self.mode is FlightMode.OFFBOARD and not self.offboard_stream_ok(t_s) and not force:
             return self._deny(t_s, "arm: offboard without setpoints")
+        failed = None if force else self._arming_check(t_s)
+        if failed is not None:
+            self._say(4, "Arming denied: Resolve system health failures first")
+            self._say(3, f"Preflight Fail: {failed}")
+            return self._deny(t_s, f"arm: Preflight Fail: {failed}")
+        self.nav.on_arm(t_s)
         self.armed = True
         self._t_armed = t_s
         self._took_off = not self.landed
@@ -239,6 +268,10 @@ class Px4Vehicle:
         """DO_SET_MODE / SET_MODE."""
         if mode is FlightMode.OFFBOARD and not self.offboard_stream_ok(t_s):
             return self._deny(t_s, "offboard: no setpoint stream > 2 Hz")
+        missing = self.mode_missing(t_s, mode)
+        if missing is not None and mode is not FlightMode.TAKEOFF:
+            self._say(3, f"Switching to {mode.name.title()} is currently not possible: {missing}")
+            return self._deny(t_s, f"{mode.name}: {missing}")
         if mode is FlightMode.TAKEOFF:
             return self.takeoff(t_s)
         if mode in (FlightMode.MANUAL, FlightMode.POSCTL):
@@ -250,6 +283,9 @@ class Px4Vehicle:
     def takeoff(self, t_s: float) -> tuple[CmdResult, str]:
         if not self.armed:
             return self._deny(t_s, "takeoff: disarmed")
+        missing = self.mode_missing(t_s, FlightMode.TAKEOFF)
+        if missing is not None:
+            return self._deny(t_s, f"takeoff: {missing}")
         if not self.landed:
             self._enter(t_s, FlightMode.HOLD)
             return CmdResult.ACCEPTED, "already flying: hold"
@@ -258,8 +294,52 @@ class Px4Vehicle:
         return CmdResult.ACCEPTED, ""
 
     def land(self, t_s: float) -> tuple[CmdResult, str]:
+        missing = self.mode_missing(t_s, FlightMode.LAND)
+        if missing is not None:
+            # PX4 refuses Land without a position; its failsafe would Descend instead
+            return self._deny(t_s, f"land: {missing}")
+        self._intended = None
         self._enter(t_s, FlightMode.LAND)
         return CmdResult.ACCEPTED, ""
+
+    # ----------------------------------------------------------------- indoors
+    def ev_sample(self, t_s: float, p_enu_m: np.ndarray) -> None:
+        """An external-vision position received at ``t_s`` (ENU, converted at the edge)."""
+        self.nav.ev_sample(t_s, p_enu_m)
+
+    def set_gps_global_origin(self, t_s: float, origin: GeoOrigin) -> tuple[bool, str]:
+        """SET_GPS_GLOBAL_ORIGIN (PX4 answers with GPS_GLOBAL_ORIGIN when taken)."""
+        ok, why = self.nav.set_origin(t_s, origin)
+        self._event(t_s, "origin" if ok else "denied", why or f"{origin}")
+        return ok, why
+
+    def mode_missing(self, t_s: float, mode: FlightMode) -> str | None:
+        """Why ``mode`` cannot run now (commander's mode requirements), or None if it can."""
+        nav = self.nav
+        need_local = mode in (FlightMode.HOLD, FlightMode.TAKEOFF, FlightMode.RTL,
+                              FlightMode.LAND)
+        if mode is FlightMode.OFFBOARD:
+            need_local = self._pos_sp is not None  # position/velocity offboard needs it
+        if need_local and not nav.local_valid(t_s):
+            return "No valid local position estimate"
+        if mode in (FlightMode.HOLD, FlightMode.RTL) and not nav.global_valid(t_s):
+            return "No valid global position estimate"
+        if mode is FlightMode.RTL and nav.home is None:
+            return "Home position not set"
+        return None
+
+    def _arming_check(self, t_s: float) -> str | None:
+        """The first failing pre-arm check in the current mode (commander's wording)."""
+        if not self.gps and int(self.params.get("COM_ARM_WO_GPS")) == 0:
+            return "GPS required to arm (COM_ARM_WO_GPS = 0)"
+        if self.mode in (FlightMode.LAND, FlightMode.RTL, FlightMode.DESCEND):
+            return "Mode not suitable for arming"
+        return self.mode_missing(t_s, self.mode)
+
+    def _say(self, severity: int, text: str) -> None:
+        """A STATUSTEXT (MAV_SEVERITY: 3 error, 4 warning, 6 info) and an event for tests."""
+        self.statustexts.append((severity, text))
+        self._event(self.t_s, "statustext", text)
 
     def _deny(self, t_s: float, why: str) -> tuple[CmdResult, str]:
         self._event(t_s, "denied", why)
@@ -267,7 +347,7 @@ class Px4Vehicle:
 
     def _enter(self, t_s: float, mode: FlightMode, reason: str = "") -> None:
         if mode in (FlightMode.HOLD, FlightMode.LAND) or mode is not self.mode:
-            self._hold_p = self.state.p_enu_m.copy()
+            self._hold_p = self.nav.p_enu_m.copy()
             self._hold_yaw = self.yaw_enu_rad
         if mode is not self.mode:
             self.ctrl.reset()
@@ -307,6 +387,7 @@ class Px4Vehicle:
         if td is not None and not self.landed:
             self._touchdown(t_s, td.v_rel_enu_m_s)
         self._land_detect(t_s, st)
+        self.nav.step(t_s, st.p_enu_m, st.v_enu_m_s, self.armed)
 
     def _touchdown(self, t_s: float, v_rel: np.ndarray) -> None:
         vz, vxy = float(v_rel[2]), float(math.hypot(v_rel[0], v_rel[1]))
@@ -340,7 +421,30 @@ class Px4Vehicle:
             self._t_landed = t_s
             self._event(t_s, "landed")
 
+    def _mode_fallback(self, t_s: float) -> None:
+        """A mode that cannot run any more falls back (Hold → RTL → Land → Descend); when the
+        intended mode can run again the vehicle returns to it (failsafe cleared)."""
+        if not self.armed:
+            return
+        if self._intended is not None and self.mode_missing(t_s, self._intended) is None:
+            back = self._intended
+            self._intended = None
+            self._say(6, f"Failsafe cleared: back to {back.name.title()}")
+            self._enter(t_s, back, "position regained")
+            return
+        missing = self.mode_missing(t_s, self.mode)
+        if missing is None:
+            return
+        for fallback in (FlightMode.RTL, FlightMode.LAND, FlightMode.DESCEND):
+            if self.mode_missing(t_s, fallback) is None:
+                break
+        self._intended = self._intended or self.mode
+        self._say(4, f"Failsafe activated: {missing}: {fallback.name.title()}")
+        self._event(t_s, "failsafe", f"{self.mode.name}: {missing} → {fallback.name}")
+        self._enter(t_s, fallback, missing)
+
     def _failsafes(self, t_s: float) -> None:
+        self._mode_fallback(t_s)
         if self.mode is FlightMode.OFFBOARD and self._last_sp is not None:
             if t_s - self._last_sp > self.params.get("COM_OF_LOSS_T"):
                 self._offboard_loss(t_s)
@@ -370,6 +474,8 @@ class Px4Vehicle:
 
     def _setpoint(self, dt_s: float) -> tuple[np.ndarray, float]:
         st = self.state
+        # PX4 flies its estimate, not the truth: p, v are EKF2's (attitude is the plant's)
+        p, v = self.nav.p_enu_m, self.nav.v_enu_m_s
         yaw = self.yaw_enu_rad
         idle = (quat_from_yaw(yaw), 0.0)
         if not self.armed:
@@ -381,31 +487,35 @@ class Px4Vehicle:
                 q = self._att_sp.q_wxyz if self._att_sp.q_wxyz is not None else self._q_cmd
                 return q, float(np.clip(self._att_sp.thrust_norm, 0.0, 1.0))
             if self._pos_sp is not None:
-                return self.ctrl.update(dt_s, st.p_enu_m, st.v_enu_m_s, yaw, self._pos_sp)
+                return self.ctrl.update(dt_s, p, v, yaw, self._pos_sp)
             return idle
         if mode is FlightMode.TAKEOFF:
-            if self.state.p_enu_m[2] >= self._takeoff_z - 0.15:
+            if p[2] >= self._takeoff_z - 0.15:
                 self._enter(self.t_s, FlightMode.HOLD, "takeoff altitude reached")
                 self._hold_p[2] = self._takeoff_z
             else:
                 vz = min(self.params.get("MPC_TKO_SPEED"),
-                         max(0.3, self.ctrl.gains.pos_p_z * (self._takeoff_z - st.p_enu_m[2])))
+                         max(0.3, self.ctrl.gains.pos_p_z * (self._takeoff_z - p[2])))
                 sp = PositionSetpoint(p_enu_m=np.array([*self._hold_p[:2], np.nan]),
                                       v_enu_m_s=np.array([np.nan, np.nan, vz]),
                                       yaw_enu_rad=self._hold_yaw)
-                return self.ctrl.update(dt_s, st.p_enu_m, st.v_enu_m_s, yaw, sp)
+                return self.ctrl.update(dt_s, p, v, yaw, sp)
         if self.landed and self.mode is not FlightMode.TAKEOFF:
             return idle
+        land_v = np.array([np.nan, np.nan, -self.params.get("MPC_LAND_SPEED")])
         if self.mode is FlightMode.LAND:
             sp = PositionSetpoint(p_enu_m=np.array([*self._hold_p[:2], np.nan]),
-                                  v_enu_m_s=np.array([np.nan, np.nan,
-                                                      -self.params.get("MPC_LAND_SPEED")]),
+                                  v_enu_m_s=land_v, yaw_enu_rad=self._hold_yaw)
+        elif self.mode is FlightMode.DESCEND:
+            # no horizontal estimate: level attitude (no xy control), vertical speed only
+            sp = PositionSetpoint(p_enu_m=np.full(3, np.nan), v_enu_m_s=land_v,
                                   yaw_enu_rad=self._hold_yaw)
-        elif self.mode is FlightMode.RTL:
-            home = np.array([self.home_enu_m[0], self.home_enu_m[1], self._hold_p[2]])
-            if math.hypot(*(st.p_enu_m[:2] - home[:2])) < self.rules.rtl_reach_m:
+        elif self.mode is FlightMode.RTL and self.nav.home is not None:
+            h = self.nav.home.p_enu_m
+            home = np.array([h[0], h[1], self._hold_p[2]])
+            if math.hypot(*(p[:2] - home[:2])) < self.rules.rtl_reach_m:
                 self._enter(self.t_s, FlightMode.LAND, "home reached")
             sp = PositionSetpoint(p_enu_m=home, yaw_enu_rad=self._hold_yaw)
         else:  # HOLD
             sp = PositionSetpoint(p_enu_m=self._hold_p, yaw_enu_rad=self._hold_yaw)
-        return self.ctrl.update(dt_s, st.p_enu_m, st.v_enu_m_s, yaw, sp)
+        return self.ctrl.update(dt_s, p, v, yaw, sp)

@@ -31,7 +31,8 @@ class Clock:
 
 
 def flying_vehicle(**params) -> tuple[Px4Vehicle, Clock]:
-    v = Px4Vehicle(params=ParamStore(overrides=params))
+    # the outdoor (GPS) vehicle: these rules do not depend on the position source
+    v = Px4Vehicle(params=ParamStore(overrides=params), gps=True)
     c = Clock(v)
     assert v.arm(0.0)[0] is CmdResult.ACCEPTED
     assert v.takeoff(0.0)[0] is CmdResult.ACCEPTED
@@ -45,7 +46,9 @@ def test_that_px4_custom_mode_encoding_matches_px4_union():
     assert encode_custom_mode(FlightMode.OFFBOARD) == 6 << 16
     assert encode_custom_mode(FlightMode.HOLD) == (4 << 16) | (3 << 24)
     for mode in FlightMode:
-        assert decode_custom_mode(encode_custom_mode(mode)) is mode
+        # PX4 reports its failsafe Descend as AUTO LAND: it reads back as Land
+        want = FlightMode.LAND if mode is FlightMode.DESCEND else mode
+        assert decode_custom_mode(encode_custom_mode(mode)) is want
 
 
 def test_that_int_params_use_px4_bytewise_encoding():
@@ -71,7 +74,7 @@ def test_that_takeoff_climbs_to_mis_takeoff_alt_then_holds():
 
 
 def test_that_takeoff_is_denied_when_disarmed():
-    v = Px4Vehicle()
+    v = Px4Vehicle(gps=True)
     assert v.takeoff(0.0)[0] is CmdResult.DENIED
 
 
@@ -239,7 +242,7 @@ def test_that_an_off_pad_touchdown_on_the_carrier_is_a_crash():
 
 
 def test_that_the_battery_drains_faster_in_flight_than_on_the_ground():
-    v = Px4Vehicle()
+    v = Px4Vehicle(gps=True)
     c = Clock(v)
     c.run(5.0)
     idle = v.battery.used_mah
