@@ -23,6 +23,7 @@ COMMANDS: dict[str, str] = {
     "camera-check": "aaal_flight.commands.camera_check",
     "carrier": "aaal_flight.commands.carrier",
     "dry-run": "aaal_flight.commands.dry_run",
+    "ev-bridge": "aaal_flight.commands.ev_bridge",
     "faults": "aaal_flight.commands.faults",
     "fly": "aaal_flight.commands.fly",
     "grid": "aaal_flight.commands.grid",

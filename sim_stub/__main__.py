@@ -42,6 +42,9 @@ def build_parser() -> argparse.ArgumentParser:
                         "the carrier uses PORT+1")
     r.add_argument("--host", default="127.0.0.1", help="host the ground side runs on")
     r.add_argument("--physics-hz", type=float, default=200.0)
+    r.add_argument("--gps", action="store_true",
+                   help="GPS-equipped vehicles (outdoor tests); default: an indoor PX4 without "
+                        "GNSS, positioned only by the external vision it receives")
     r.add_argument("--param", type=_param, action="append", default=[], metavar="NAME=VALUE",
                    help="PX4 parameter override for every vehicle (repeatable)")
     r.add_argument("--duration", type=float, default=0.0, help="stop after S seconds (0: never)")
@@ -80,7 +83,7 @@ def _stub_config(args):
     cfgs = default_configs(args.vehicles, args.base_port)
     return StubConfig(
         physics_hz=args.physics_hz,
-        vehicles=tuple(dataclasses.replace(c, gcs_host=args.host,
+        vehicles=tuple(dataclasses.replace(c, gcs_host=args.host, gps=args.gps,
                                            param_overrides=tuple(args.param)) for c in cfgs),
         mocap=PoseStreamConfig(rate_hz=args.mocap_rate, latency_s=args.mocap_latency_ms / 1e3,
                                position_noise_m=args.mocap_noise_m,
@@ -109,7 +112,7 @@ async def _run(args, cfg) -> dict:
             world.streams = ZenohStreams(session, bodies, cfg.mocap, cfg.camera)
         info = [{"name": v.cfg.name, "system_id": v.cfg.system_id,
                  "sends_to": f"{v.cfg.gcs_host}:{v.cfg.gcs_port}", "stub_port": v.port,
-                 "mavsdk_url": v.mavsdk_url} for v in world.vehicles]
+                 "mavsdk_url": v.mavsdk_url, "gps": v.cfg.gps} for v in world.vehicles]
         if args.json:
             print(json.dumps({"started": info}), flush=True)
         else:

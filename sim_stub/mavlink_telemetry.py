@@ -5,6 +5,11 @@ the vehicle's ``sim`` (:class:`sim_stub.px4_vehicle.Px4Vehicle`), ``mav`` (the p
 encoder), ``cfg``, ``params`` and ``sensor_faults``, and sends through its ``send``. Each stream
 is one ``_msg_<name>`` method, looked up by name, so a test can replace one message on one
 vehicle. Conversions ENU/FLU → NED/FRD go through :mod:`mocap.base.frames` only.
+
+Position messages carry EKF2's estimate (``sim.nav``), and only while PX4 would send them:
+LOCAL_POSITION_NED while the local position is valid (PX4's stream checks ``xy_valid``),
+GLOBAL_POSITION_INT while the global position is, HOME_POSITION once a home is set
+(``valid_hpos``). An encoder returns ``None`` for a message PX4 would not send now.
 """
 
 from __future__ import annotations
@@ -42,12 +47,14 @@ DEFAULT_RATES_HZ: dict[str, float] = {
 }
 # Messages the vehicle can send on request (the streams and AUTOPILOT_VERSION), by id.
 MSG_IDS = {name: getattr(M, f"MAVLINK_MSG_ID_{name}") for name in
-           (*DEFAULT_RATES_HZ, "AUTOPILOT_VERSION")}
+           (*DEFAULT_RATES_HZ, "AUTOPILOT_VERSION", "GPS_GLOBAL_ORIGIN")}
 MSG_NAMES = {v: k for k, v in MSG_IDS.items()}
 
+# Present on every vehicle (PX4's SYS_STATUS stream maps its health components onto these; GPS
+# is added only when the vehicle has one, and PX4 never sets VISION_POSITION: SYS_STATUS.hpp).
 _SENSORS = (M.MAV_SYS_STATUS_SENSOR_3D_GYRO | M.MAV_SYS_STATUS_SENSOR_3D_ACCEL
             | M.MAV_SYS_STATUS_SENSOR_3D_MAG | M.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE
-            | M.MAV_SYS_STATUS_SENSOR_GPS | M.MAV_SYS_STATUS_SENSOR_ANGULAR_RATE_CONTROL
+            | M.MAV_SYS_STATUS_SENSOR_ANGULAR_RATE_CONTROL
             | M.MAV_SYS_STATUS_SENSOR_ATTITUDE_STABILIZATION | M.MAV_SYS_STATUS_SENSOR_YAW_POSITION
             | M.MAV_SYS_STATUS_SENSOR_Z_ALTITUDE_CONTROL
             | M.MAV_SYS_STATUS_SENSOR_XY_POSITION_CONTROL
@@ -83,6 +90,7 @@ class Px4Telemetry:
 
     def send_due(self, t: float) -> None:
         """Send every stream whose time has come, and a heartbeat at once on a mode change."""
+        self.send_statustexts()
         self._heartbeat_if_changed()
         for name, hz in self.rates_hz.items():
             if hz <= 0 or t < self._next_due[name]:
@@ -92,8 +100,19 @@ class Px4Telemetry:
             nxt = self._next_due[name] + 1.0 / hz
             self._next_due[name] = nxt if nxt > t else t + 1.0 / hz
 
-    def _send_named(self, name: str) -> None:
-        self.send(getattr(self, "_msg_" + name.lower())())
+    def _send_named(self, name: str) -> bool:
+        """Send ``name`` now; False when PX4 would not send it in this state."""
+        msg = getattr(self, "_msg_" + name.lower())()
+        if msg is None:
+            return False
+        self.send(msg)
+        return True
+
+    def send_statustexts(self) -> None:
+        """The STATUSTEXTs the simulated PX4 queued (pre-arm failures, failsafes)."""
+        while self.sim.statustexts:
+            severity, text = self.sim.statustexts.pop(0)
+            self.send(self.mav.statustext_encode(severity, text.encode()[:50]))
 
     def _boot_ms(self) -> int:
         """time_boot_ms of a state message: the time of the physics step whose state it
@@ -110,11 +129,21 @@ class Px4Telemetry:
                                          state)
 
     def _msg_sys_status(self) -> M.MAVLink_message:
-        present = _SENSORS | (M.MAV_SYS_STATUS_SENSOR_VISION_POSITION
-                              if int(self.params.get("EKF2_EV_CTRL")) else 0)
-        b = self.sim.battery
+        """As PX4's SYS_STATUS stream: a component's health bit is set unless it reports an
+        error, so an absent GPS is "healthy" but not present (MAVSDK then says no global
+        position); XY_POSITION_CONTROL is the local-position estimate's health; PREARM_CHECK
+        is set when arming is possible in the current mode."""
+        s, t = self.sim, self.sim.t_s
+        present = _SENSORS | (M.MAV_SYS_STATUS_SENSOR_GPS if s.gps else 0)
+        health = (present | M.MAV_SYS_STATUS_SENSOR_GPS) & ~self.sensor_faults
+        if not s.nav.local_valid(t):
+            health &= ~M.MAV_SYS_STATUS_SENSOR_XY_POSITION_CONTROL
+        if s.armed or s._arming_check(t) is not None:
+            health &= ~M.MAV_SYS_STATUS_PREARM_CHECK
+        enabled = present | (~health & 0xFFFFFFFF & M.MAV_SYS_STATUS_SENSOR_GPS)
+        b = s.battery
         return self.mav.sys_status_encode(
-            present, present, present & ~self.sensor_faults, 200, int(b.voltage_v * 1000),
+            present, enabled, health, 200, int(b.voltage_v * 1000),
             int(b.current_a * 100), int(b.remaining * 100), 0, 0, 0, 0, 0, 0)
 
     def _msg_extended_sys_state(self) -> M.MAVLink_message:
@@ -130,13 +159,25 @@ class Px4Telemetry:
             int(b.current_a * 100), int(b.used_mah), -1, int(b.remaining * 100))
 
     def _geodetic(self, p_enu: np.ndarray) -> tuple[int, int, int]:
-        lat0 = math.radians(self.cfg.home_lat_deg)
-        lat = self.cfg.home_lat_deg + math.degrees(p_enu[1] / EARTH_RADIUS_M)
-        lon = self.cfg.home_lon_deg + math.degrees(p_enu[0] / (EARTH_RADIUS_M * math.cos(lat0)))
-        return int(lat * 1e7), int(lon * 1e7), int((self.cfg.home_alt_m + p_enu[2]) * 1000)
+        """The global position of local ``p_enu`` about EKF2's origin (caller checks it)."""
+        o = self.sim.nav.origin
+        assert o is not None
+        lat0 = math.radians(o.lat_deg)
+        lat = o.lat_deg + math.degrees(p_enu[1] / EARTH_RADIUS_M)
+        lon = o.lon_deg + math.degrees(p_enu[0] / (EARTH_RADIUS_M * math.cos(lat0)))
+        return int(lat * 1e7), int(lon * 1e7), int((o.alt_m + p_enu[2]) * 1000)
 
-    def _msg_home_position(self) -> M.MAVLink_message:
+    def _msg_gps_global_origin(self) -> M.MAVLink_message | None:
+        o = self.sim.nav.origin
+        if o is None:
+            return None
+        return self.mav.gps_global_origin_encode(int(o.lat_deg * 1e7), int(o.lon_deg * 1e7),
+                                                 int(o.alt_m * 1000), int(self.t_s * 1e6))
+
+    def _msg_home_position(self) -> M.MAVLink_message | None:
         h = self.sim.home_enu_m
+        if h is None:
+            return None
         lat, lon, alt = self._geodetic(h)
         x, y, z = enu_to_ned(h)
         return self.mav.home_position_encode(lat, lon, alt, x, y, z, [1.0, 0.0, 0.0, 0.0],
@@ -168,16 +209,21 @@ class Px4Telemetry:
         r = flu_to_frd(st.omega_flu_rad_s)
         return self.mav.attitude_encode(self._boot_ms(), roll, pitch, yaw, *r)
 
-    def _msg_local_position_ned(self) -> M.MAVLink_message:
-        st = self.sim.state
-        return self.mav.local_position_ned_encode(self._boot_ms(), *enu_to_ned(st.p_enu_m),
-                                                  *enu_to_ned(st.v_enu_m_s))
+    def _msg_local_position_ned(self) -> M.MAVLink_message | None:
+        nav = self.sim.nav
+        if not nav.local_valid(self.sim.t_s):
+            return None
+        return self.mav.local_position_ned_encode(self._boot_ms(), *enu_to_ned(nav.p_enu_m),
+                                                  *enu_to_ned(nav.v_enu_m_s))
 
-    def _msg_global_position_int(self) -> M.MAVLink_message:
-        st = self.sim.state
-        lat, lon, alt = self._geodetic(st.p_enu_m)
-        rel = int((st.p_enu_m[2] - self.sim.home_enu_m[2]) * 1000)
-        vn, ve, vd = (int(round(c * 100)) for c in enu_to_ned(st.v_enu_m_s))
+    def _msg_global_position_int(self) -> M.MAVLink_message | None:
+        nav = self.sim.nav
+        if not nav.global_valid(self.sim.t_s):
+            return None
+        lat, lon, alt = self._geodetic(nav.p_enu_m)
+        home = self.sim.home_enu_m
+        rel = int((nav.p_enu_m[2] - (home[2] if home is not None else 0.0)) * 1000)
+        vn, ve, vd = (int(round(c * 100)) for c in enu_to_ned(nav.v_enu_m_s))
         hdg = int(round(math.degrees(yaw_enu_to_ned(self.sim.yaw_enu_rad)) * 100)) % 36000
         return self.mav.global_position_int_encode(self._boot_ms(), lat, lon, alt, rel,
                                                    vn, ve, vd, hdg)

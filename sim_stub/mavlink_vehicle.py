@@ -30,6 +30,7 @@ from mocap.base.px4_modes import unpack_custom_mode
 from sim_stub.mavlink_telemetry import DEFAULT_RATES_HZ, MSG_NAMES, SENSOR_BITS, Px4Telemetry
 from sim_stub.params import ParamError, ParamStore, decode_value, encode_value
 from sim_stub.position_controller import PositionSetpoint
+from sim_stub.px4_estimator import GeoOrigin
 from sim_stub.px4_modes import FlightMode, mode_from_main_sub
 from sim_stub.px4_vehicle import AttitudeTarget, CmdResult, Px4Vehicle
 from sim_stub.vehicle_config import StubVehicleConfig
@@ -87,7 +88,9 @@ class MavlinkVehicle(Px4Telemetry, asyncio.DatagramProtocol):
         self.params = ParamStore(overrides={"MAV_SYS_ID": cfg.system_id,
                                             **dict(cfg.param_overrides)})
         self.sim = Px4Vehicle(quad_params=cfg.quad, params=self.params, rules=cfg.rules,
-                              p0_enu_m=cfg.p0_enu_m, yaw0_rad=cfg.yaw0_rad)
+                              p0_enu_m=cfg.p0_enu_m, yaw0_rad=cfg.yaw0_rad, gps=cfg.gps,
+                              gps_origin=GeoOrigin(cfg.home_lat_deg, cfg.home_lon_deg,
+                                                   cfg.home_alt_m))
         self.recorder = Recorder()
         self.mav = M.MAVLink(_Tx(self), srcSystem=cfg.system_id,
                              srcComponent=M.MAV_COMP_ID_AUTOPILOT1)
@@ -190,6 +193,7 @@ class MavlinkVehicle(Px4Telemetry, asyncio.DatagramProtocol):
         result, why = self._command(int(msg.command), p, t)
         self.send(self.mav.command_ack_encode(
             msg.command, int(result), 0, 0, msg.get_srcSystem(), msg.get_srcComponent()))
+        self.send_statustexts()  # a refusal's reasons right after its ack, as PX4 sends them
         self.recorder.commands.append(Received(t_mono, msg.get_type(), {
             "command": int(msg.command), "params": p, "result": result.name, "why": why}))
         self._heartbeat_if_changed()
@@ -237,7 +241,8 @@ class MavlinkVehicle(Px4Telemetry, asyncio.DatagramProtocol):
             name = MSG_NAMES.get(int(p[0]))
             if name is None:
                 return CmdResult.DENIED, f"cannot send message {int(p[0])}"
-            self._send_named(name)
+            if not self._send_named(name):  # e.g. HOME_POSITION before a home exists
+                return CmdResult.FAILED, f"{name} not available"
             return CmdResult.ACCEPTED, ""
         if cmd == M.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES:
             self._send_named("AUTOPILOT_VERSION")
@@ -294,7 +299,32 @@ class MavlinkVehicle(Px4Telemetry, asyncio.DatagramProtocol):
             "type_mask": mask}))
 
     def _on_vision(self, msg, t: float, t_mono: float) -> None:
+        """External vision, routed as PX4's mavlink_receiver does: VISION_POSITION_ESTIMATE and
+        ODOMETRY in LOCAL_NED/LOCAL_FRD from a vision/VIO/unknown estimator reach EKF2
+        (vehicle_visual_odometry); ODOMETRY in any other frame is dropped ("Local frame not
+        supported"), from a MOCAP estimator and ATT_POS_MOCAP go to vehicle_mocap_odometry,
+        which EKF2 does not read."""
         self.recorder.vision.append(Received(t_mono, msg.get_type(), msg.to_dict()))
+        kind = msg.get_type()
+        if kind == "ODOMETRY":
+            if msg.frame_id not in (M.MAV_FRAME_LOCAL_NED, M.MAV_FRAME_LOCAL_FRD):
+                self.recorder.counts["EV_FRAME_UNSUPPORTED"] += 1
+                return
+            if msg.estimator_type not in (M.MAV_ESTIMATOR_TYPE_VISION, M.MAV_ESTIMATOR_TYPE_VIO,
+                                          M.MAV_ESTIMATOR_TYPE_UNKNOWN):
+                self.recorder.counts["EV_NOT_FOR_EKF2"] += 1
+                return
+        elif kind != "VISION_POSITION_ESTIMATE":  # ATT_POS_MOCAP
+            self.recorder.counts["EV_NOT_FOR_EKF2"] += 1
+            return
+        self.sim.ev_sample(t, ned_to_enu(np.array([msg.x, msg.y, msg.z], dtype=float)))
+
+    def _on_set_gps_global_origin(self, msg, t: float, t_mono: float) -> None:
+        """SET_GPS_GLOBAL_ORIGIN → EKF2's origin; PX4 answers with GPS_GLOBAL_ORIGIN."""
+        ok, _ = self.sim.set_gps_global_origin(
+            t, GeoOrigin(msg.latitude / 1e7, msg.longitude / 1e7, msg.altitude / 1e3))
+        if ok:
+            self._send_named("GPS_GLOBAL_ORIGIN")
 
     def _on_param_read(self, msg, t: float, t_mono: float) -> None:
         try:
@@ -344,6 +374,7 @@ _HANDLERS: dict[str, Callable] = {
     "ODOMETRY": MavlinkVehicle._on_vision,
     "VISION_POSITION_ESTIMATE": MavlinkVehicle._on_vision,
     "ATT_POS_MOCAP": MavlinkVehicle._on_vision,
+    "SET_GPS_GLOBAL_ORIGIN": MavlinkVehicle._on_set_gps_global_origin,
     "PARAM_REQUEST_READ": MavlinkVehicle._on_param_read,
     "PARAM_REQUEST_LIST": MavlinkVehicle._on_param_list,
     "PARAM_SET": MavlinkVehicle._on_param_set,

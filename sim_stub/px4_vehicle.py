@@ -37,12 +37,12 @@ import numpy as np
 
 from mocap.base.frames import quat_from_yaw, quat_to_rotmat
 from sim_stub.params import ParamStore
-from sim_stub.px4_estimator import Ekf2Position, GeoOrigin
 from sim_stub.position_controller import (
     PositionController,
     PositionSetpoint,
     gains_from_params,
 )
+from sim_stub.px4_estimator import Ekf2Position, GeoOrigin
 from sim_stub.px4_modes import FlightMode
 from sim_stub.quadrotor import Ground, Quadrotor, QuadrotorParams, QuadrotorState
 

@@ -10,7 +10,10 @@ import threading
 class StubThread:
     """The stub world in its own thread and event loop (receive times on our clock)."""
 
-    def __init__(self) -> None:
+    def __init__(self, gps: bool = True) -> None:
+        """``gps``: an outdoor (GPS) vehicle by default, as the latency benches and link-stamp
+        tests need a position without an external-vision feed."""
+        self.gps = gps
         self.world = None
         self._ready = threading.Event()
         self._stop: asyncio.Event | None = None
@@ -21,7 +24,7 @@ class StubThread:
         from sim_stub.world import running_stub
         self._loop = asyncio.get_running_loop()
         self._stop = asyncio.Event()
-        async with running_stub(vehicles=1) as world:
+        async with running_stub(vehicles=1, gps=self.gps) as world:
             self.world = world
             self._ready.set()
             await self._stop.wait()

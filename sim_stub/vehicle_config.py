@@ -31,6 +31,9 @@ class StubVehicleConfig:
     home_lat_deg: float = field(default=47.397742, metadata=bounds(-90, 90))  # PX4 SITL's
     home_lon_deg: float = field(default=8.545594, metadata=bounds(-180, 180))
     home_alt_m: float = 488.0
+    # False (default): an indoor PX4 without GNSS, positioned only by the external vision it
+    # receives; True: GPS-aided, with origin and home at home_lat/lon/alt (outdoor tests)
+    gps: bool = False
     rates_hz: tuple[tuple[str, float], ...] = ()  # overrides of DEFAULT_RATES_HZ
     param_overrides: tuple[tuple[str, float], ...] = ()
     quad: QuadrotorParams = field(default_factory=QuadrotorParams)

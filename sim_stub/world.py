@@ -146,12 +146,13 @@ class StubWorld:
 
 @contextlib.asynccontextmanager
 async def running_stub(configs: list[StubVehicleConfig] | None = None, *, vehicles: int = 1,
-                       physics_hz: float = 200.0, params: dict[str, float] | None = None
-                       ) -> AsyncIterator[StubWorld]:
+                       physics_hz: float = 200.0, params: dict[str, float] | None = None,
+                       gps: bool | None = None) -> AsyncIterator[StubWorld]:
     """Start a stub world in this event loop on free ports; stop it on exit.
 
     Without ``configs``: ``vehicles`` default vehicles, each sending to its own free port.
-    ``params`` are PX4 parameter overrides for every vehicle.
+    ``params`` are PX4 parameter overrides for every vehicle. ``gps``: None keeps each
+    config's (default: indoors, no GPS); True/False sets every vehicle's.
     """
     if configs is None:
         configs = [dataclasses.replace(c, gcs_port=free_udp_port())
@@ -159,6 +160,8 @@ async def running_stub(configs: list[StubVehicleConfig] | None = None, *, vehicl
     if params:
         configs = [dataclasses.replace(c, param_overrides=(*c.param_overrides, *params.items()))
                    for c in configs]
+    if gps is not None:
+        configs = [dataclasses.replace(c, gps=gps) for c in configs]
     world = StubWorld(configs, physics_hz=physics_hz)
     await world.start()
     try:

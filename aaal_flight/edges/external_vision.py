@@ -1,9 +1,15 @@
 """PX4 external vision: the follower's own mocap pose forwarded as MAVLink ODOMETRY.
 
 Arenas without GNSS fly PX4 on mocap (``EKF2_EV_CTRL``): the companion sends the vehicle's pose
-at 30–50 Hz through MAVSDK's Mocap plugin (``set_odometry`` → ODOMETRY with
-``frame_id = MAV_FRAME_MOCAP_NED``, ``child_frame_id = MAV_FRAME_BODY_FRD``). Conversion is the
-one place ENU/FLU meets NED/FRD here, and goes through :mod:`mocap.base.frames`:
+at 30–50 Hz as ODOMETRY with ``frame_id = MAV_FRAME_LOCAL_FRD``, ``child_frame_id =
+MAV_FRAME_BODY_FRD`` and ``estimator_type = MAV_ESTIMATOR_TYPE_VISION``, sent raw through
+MAVSDK's MavlinkDirect (:func:`direct_odometry_sender`). Only that shape reaches EKF2: PX4's
+``mavlink_receiver`` drops ODOMETRY in any frame but LOCAL_NED/LOCAL_FRD ("Local frame not
+supported") and routes a MOCAP estimator type to ``vehicle_mocap_odometry``, which EKF2 does
+not read; MAVSDK's Mocap plugin ``set_odometry`` with its ``MOCAP_NED`` frame was therefore never
+fused (found against the indoor stub, docs/stub-vehicle.md "Indoors"). :func:`to_mavsdk` is kept
+for tools that want the plugin. Conversion is the one place ENU/FLU meets NED/FRD here, and goes
+through :mod:`mocap.base.frames`:
 
 * position ``p_ned = enu_to_ned(p_enu)``;
 * attitude ``q_ned_frd = quat_enu_flu_to_ned_frd(q_enu_flu)``;
@@ -25,8 +31,10 @@ from __future__ import annotations
 import asyncio
 import math
 import time
+from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import Literal
 
 import numpy as np
 
@@ -40,9 +48,30 @@ _COV_DIAG = (0, 6, 11, 15, 18, 20)
 
 
 @dataclass(frozen=True)
+class EvBridgeConfig:
+    """``aaal ev-bridge``: the process that owns PX4's link and feeds it the mocap
+    (``[external_vision.bridge]``; docs/arena.md). It routes every other MAVLink user (the
+    flight app, QGroundControl) through itself with MAVSDK's message forwarding, so the app can
+    start, exit or die while PX4 keeps its position."""
+
+    px4_url: str = "serial:///dev/ttyTHS1:921600"   # PX4's TELEM2 on the companion
+    # where the app (and QGC) listen: the app's [vehicle] url is udpin on the same port
+    forward_urls: tuple[str, ...] = ("udpout://127.0.0.1:14540",)
+    component_id: int = field(default=197, metadata=bounds(1, 254))  # MAV_COMP_ID_VIO
+    connect_timeout_s: float = field(default=30.0, metadata=positive())
+    # the bridge sets the origin itself (once PX4's local position is valid), so PX4 has a home
+    # whether or not the app ever runs
+    set_origin: bool = True
+
+
+@dataclass(frozen=True)
 class ExternalVisionConfig:
-    """Forwarding of the follower's mocap pose to PX4 (``[external_vision]`` of a flight config;
-    arenas whose PX4 fuses mocap through EKF2_EV_CTRL turn it on)."""
+    """PX4's position from the mocap (``[external_vision]`` of a flight config; arenas whose
+    PX4 fuses mocap through EKF2_EV_CTRL turn it on).
+
+    ``forwarder``: ``"bridge"`` (the arena's way) — ``aaal ev-bridge`` sends the EV and the app
+    only checks it flows (refusing to start otherwise); ``"app"`` — the flight app forwards it
+    itself, started before anything waits for a position (PX4 loses it when the app exits)."""
 
     enabled: bool = False
     body: str = "follower"
@@ -50,6 +79,19 @@ class ExternalVisionConfig:
     max_age_s: float = field(default=0.1, metadata=positive())
     position_std_m: float = field(default=0.005, metadata=positive())
     attitude_std_rad: float = field(default=0.01, metadata=positive())
+    forwarder: Literal["bridge", "app"] = "app"
+    # the EV rate the app wants to see before it flies (PX4 wants 30-50 Hz)
+    min_rate_hz: float = field(default=25.0, metadata=bounds(1.0, 100.0))
+    # PX4's local position must agree with the mocap pose of ``body`` this well before a flight
+    agree_m: float = field(default=0.05, metadata=positive())
+    agree_yaw_deg: float = field(default=3.0, metadata=positive())
+    # the global origin given to PX4 (SET_GPS_GLOBAL_ORIGIN) so that it has a global position
+    # and a home indoors (Hold needs them); the arena's location
+    set_origin: bool = True
+    origin_lat_deg: float = field(default=47.397742, metadata=bounds(-90.0, 90.0))
+    origin_lon_deg: float = field(default=8.545594, metadata=bounds(-180.0, 180.0))
+    origin_alt_m: float = 488.0
+    bridge: EvBridgeConfig = field(default_factory=EvBridgeConfig)
 
 
 @dataclass(frozen=True)
@@ -103,6 +145,46 @@ def to_mavsdk(o: OdometryNedFrd):  # -> mavsdk Odometry (imported lazily: an edg
         quality_percent=o.quality_percent)
 
 
+# MAVLink enum values used here (common.xml)
+MAV_FRAME_LOCAL_FRD = 20
+MAV_FRAME_BODY_FRD = 12
+MAV_ESTIMATOR_TYPE_VISION = 2
+
+
+def odometry_fields(o: OdometryNedFrd) -> dict:
+    """The MAVLink ODOMETRY fields of ``o`` in the shape EKF2 fuses (LOCAL_FRD, VISION)."""
+    nan = math.nan
+    return {
+        "time_usec": o.time_usec, "frame_id": MAV_FRAME_LOCAL_FRD,
+        "child_frame_id": MAV_FRAME_BODY_FRD,
+        "x": float(o.p_ned_m[0]), "y": float(o.p_ned_m[1]), "z": float(o.p_ned_m[2]),
+        "q": [float(c) for c in o.q_ned_frd_wxyz],
+        "vx": float(o.v_frd_m_s[0]), "vy": float(o.v_frd_m_s[1]), "vz": float(o.v_frd_m_s[2]),
+        "rollspeed": nan, "pitchspeed": nan, "yawspeed": nan,
+        "pose_covariance": [float(c) for c in o.pose_covariance],
+        "velocity_covariance": [nan] + [0.0] * 20,
+        "reset_counter": 0, "estimator_type": MAV_ESTIMATOR_TYPE_VISION,
+        "quality": int(o.quality_percent)}
+
+
+def direct_odometry_sender(system, target_system: int) -> Callable[[OdometryNedFrd], object]:
+    """A ``send`` for :class:`ExternalVisionForwarder`: ODOMETRY through MAVSDK's MavlinkDirect
+    (non-blocking enqueue, as the attitude setpoints go)."""
+    import json
+
+    from mavsdk.asyncio.plugins.mavlink_direct import MavlinkDirectAsync
+    from mavsdk.plugins.mavlink_direct import MavlinkMessage
+    direct = MavlinkDirectAsync(system)
+
+    async def send(o: OdometryNedFrd) -> None:
+        fields = odometry_fields(o)
+        msg = MavlinkMessage(message_name="ODOMETRY", target_system_id=target_system,
+                             target_component_id=1,
+                             fields_json=json.dumps(fields).replace("NaN", "null"))
+        direct._plugin.send_message(msg)
+    return send
+
+
 @dataclass
 class ForwarderCounters:
     sent: int = 0
@@ -124,13 +206,23 @@ class ExternalVisionForwarder:
 
     def __init__(self, latest: Callable[[str, float], LatestSample | None],
                  send: Callable[[object], object], cfg: ExternalVisionConfig | None = None,
-                 clock: Callable[[], float] = time.monotonic) -> None:
+                 clock: Callable[[], float] = time.monotonic,
+                 encode: Callable[[OdometryNedFrd], object] | None = to_mavsdk) -> None:
+        """``encode`` turns each :class:`OdometryNedFrd` into what ``send`` takes (the MAVSDK
+        plugin type by default; ``None`` hands it over as is, for
+        :func:`direct_odometry_sender`)."""
         self.cfg = cfg or ExternalVisionConfig()
+        self._encode = encode
         self._latest = latest
         self._send = send
         self._clock = clock
         self._last_sent: tuple[int, int, float] | None = None
         self.counters = ForwarderCounters()
+        self._sent_at: deque[float] = deque(maxlen=400)
+
+    def rate_hz(self, now_s: float, window_s: float = 1.0) -> float:
+        """Samples sent per second over the last ``window_s``."""
+        return sum(1 for t in self._sent_at if now_s - t <= window_s) / window_s
 
     def due(self, now_s: float) -> OdometryNedFrd | None:
         """The ODOMETRY to send at ``now_s``, or None (counted by reason)."""
@@ -164,8 +256,9 @@ class ExternalVisionForwarder:
             o = self.due(self._clock())
             if o is not None:
                 try:
-                    await self._send(to_mavsdk(o))
+                    await self._send(o if self._encode is None else self._encode(o))
                     self.counters.sent += 1
+                    self._sent_at.append(self._clock())
                 except Exception as exc:  # MocapError or a closed link: count, keep going
                     self.counters.errors += 1
                     self.counters.last_error = repr(exc)

@@ -27,6 +27,7 @@ import json
 import logging
 import math
 import time
+from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Literal
@@ -72,6 +73,21 @@ def route_mavsdk_logs() -> None:
 
     log_subscribe(handler)
     _mavsdk_logs_routed = True
+
+
+async def set_gps_global_origin(system, target_system: int, lat_deg: float, lon_deg: float,
+                                alt_m: float) -> None:
+    """SET_GPS_GLOBAL_ORIGIN: gives an indoor PX4 (no GNSS) the global origin of its local frame,
+    so that it has a global position and a home (PX4 answers with GPS_GLOBAL_ORIGIN). MAVSDK has
+    no plugin call for it: sent raw through MavlinkDirect."""
+    from mavsdk.asyncio.plugins.mavlink_direct import MavlinkDirectAsync
+    from mavsdk.plugins.mavlink_direct import MavlinkMessage
+    fields = {"target_system": int(target_system), "latitude": int(round(lat_deg * 1e7)),
+              "longitude": int(round(lon_deg * 1e7)), "altitude": int(round(alt_m * 1000)),
+              "time_usec": 0}
+    msg = MavlinkMessage(message_name="SET_GPS_GLOBAL_ORIGIN", target_system_id=target_system,
+                         target_component_id=1, fields_json=json.dumps(fields))
+    await MavlinkDirectAsync(system).send_message(msg)
 
 
 class VehicleLinkError(RuntimeError):
@@ -121,9 +137,21 @@ class Telemetry:
     flight_mode: str = "UNKNOWN"
     landed_state: str = "UNKNOWN"
     battery_frac: float = math.nan
-    health_all_ok: bool = False
+    health_all_ok: bool = False  # MAVSDK's: never true indoors (needs GPS and home)
+    armable: bool = False        # SYS_STATUS PREARM_CHECK: PX4 could arm in its current mode
+    home_ok: bool = False        # a HOME_POSITION was received
     connected: bool = False
     t_heartbeat_s: float | None = None
+    # PX4's last STATUSTEXTs (pre-arm failures, failsafes), newest last
+    status_texts: deque = field(default_factory=lambda: deque(maxlen=20))
+    # receive times of external-vision messages seen on this link from another component
+    # (an ev-bridge's ODOMETRY, forwarded to us by its router): the EV PX4 gets
+    ev_times: deque = field(default_factory=lambda: deque(maxlen=400))
+    ev_last_p_ned_m: tuple[float, float, float] | None = None
+
+    def ev_rate_hz(self, now_s: float, window_s: float = 1.0) -> float:
+        """External-vision messages per second over the last ``window_s``."""
+        return sum(1 for t in self.ev_times if now_s - t <= window_s) / window_s
 
     def follower_state(self, t_s: float) -> FollowerState:
         """The follower state at ``t_s``: the latest position extrapolated with its velocity."""
@@ -287,27 +315,95 @@ class VehicleLink:
             async for ok in tel.subscribe_health_all_ok():
                 t.health_all_ok = bool(ok)
 
+        async def health_detail():
+            async for h in tel.subscribe_health():
+                t.armable = bool(h.is_armable)
+                t.home_ok = t.home_ok or bool(h.is_home_position_ok)
+
+        async def status_text():
+            async for s in tel.subscribe_status_text():
+                t.status_texts.append(str(s.text))
+
+        async def ev_seen():
+            names = ("x", "y", "z")
+            async for m in self._direct.subscribe_message("ODOMETRY"):
+                if m.component_id in (0, 1):  # from the autopilot itself: not EV
+                    continue
+                try:
+                    f = json.loads(m.fields_json)
+                    p = tuple(float(f[k]) for k in names)
+                except (ValueError, TypeError, KeyError):
+                    self.telemetry_malformed += 1
+                    continue
+                t.ev_times.append(self.clock())
+                t.ev_last_p_ned_m = p
+
         async def connected():
             async for c in self.system.is_connected_state():
                 t.connected = bool(c)
 
-        for fn in (pos_vel, attitude, armed, in_air, mode, landed, battery, health, connected):
+        for fn in (pos_vel, attitude, armed, in_air, mode, landed, battery, health,
+                   health_detail, status_text, ev_seen, connected):
             self._tasks.append(asyncio.create_task(fn(), name=f"telemetry-{fn.__name__}"))
 
-    async def wait_until(self, cond: Callable[[], bool], timeout_s: float, what: str) -> None:
+    async def wait_until(self, cond: Callable[[], bool], timeout_s: float, what: str,
+                         missing: Callable[[], str] | None = None) -> None:
+        """Wait for ``cond()``; on timeout the error names ``what`` and, from ``missing()``,
+        what is still missing (and PX4's last STATUSTEXT, which usually says why)."""
         t0 = self.clock()
         while not cond():
             if self.clock() - t0 > timeout_s:
-                raise VehicleLinkError(f"timed out after {timeout_s:g} s waiting for {what}")
+                why = f": {missing()}" if missing is not None else ""
+                px4 = (f" (PX4 said: {self.telemetry.status_texts[-1]!r})"
+                       if self.telemetry.status_texts else "")
+                raise VehicleLinkError(f"timed out after {timeout_s:g} s waiting for {what}"
+                                       f"{why}{px4}")
             await asyncio.sleep(0.02)
 
-    async def wait_healthy(self) -> None:
-        await self.wait_until(lambda: self.telemetry.health_all_ok
-                              and self.telemetry.t_position_s is not None,
-                              self.cfg.health_timeout_s,
-                              "vehicle health (gyro, accel, mag, local/global position, home)")
+    def position_fresh(self, max_age_s: float = 0.5) -> bool:
+        """PX4 sends LOCAL_POSITION_NED only while its local position is valid."""
+        t = self.telemetry.t_position_s
+        return t is not None and self.clock() - t <= max_age_s \
+            and bool(np.all(np.isfinite(self.telemetry.p_enu_m)))
+
+    def missing_for_flight(self, need_home: bool) -> str:
+        """What PX4 still lacks for the app's flight (empty when nothing), in words."""
+        t = self.telemetry
+        out = []
+        if not self.position_fresh():
+            out.append("a local position (no fresh LOCAL_POSITION_NED: indoors, is EKF2 fusing "
+                       "the external vision?)")
+        if need_home and not t.home_ok:
+            out.append("a home position (indoors: set the origin, SET_GPS_GLOBAL_ORIGIN)")
+        if not t.armable:
+            out.append("PX4's pre-arm checks (SYS_STATUS PREARM_CHECK not set)")
+        return "; ".join(out)
+
+    async def wait_healthy(self, need_home: bool = True) -> None:
+        """Wait until PX4 has what a flight needs: a local position, a home (for Hold/RTL),
+        passing pre-arm checks. Not MAVSDK's ``health_all_ok``: that also wants a global
+        position from GPS and is never true indoors (MAVSDK issues #538, #784)."""
+        await self.wait_until(lambda: not self.missing_for_flight(need_home),
+                              self.cfg.health_timeout_s, "the vehicle to be ready to fly",
+                              lambda: "missing " + self.missing_for_flight(need_home))
 
     # -- parameters -------------------------------------------------------------------------
+    async def read_params(self, names: tuple[str, ...]) -> dict[str, float]:
+        """Current values of PX4 parameters (float or int, read as PX4 declares them); a name
+        PX4 does not answer for is left out."""
+        from mavsdk.asyncio.plugins.param import ParamAsync
+        param = ParamAsync(self.system)
+        out: dict[str, float] = {}
+        for name in names:
+            for getter in (param.get_param_float, param.get_param_int):
+                try:
+                    out[name] = float(await asyncio.wait_for(getter(name),
+                                                             self.cfg.command_timeout_s))
+                    break
+                except Exception:  # noqa: BLE001 - wrong type or no answer: try the other
+                    continue
+        return out
+
     async def configure_params(self, hover_thrust_norm: float) -> dict[str, float]:
         """Set the failsafe parameters the flight relies on, read them back, check the hover
         thrust against the controller's model. Returns what was read."""

@@ -31,6 +31,7 @@ from aaal_flight.core.types import ControllerRecord, FollowerState
 from aaal_flight.edges.pose_sources import CameraSource, MocapSource, PoseSource, PoseSourceError
 from aaal_flight.edges.state_history import StateHistory
 from aaal_flight.edges.vehicle_link import VehicleLink, VehicleLinkError
+from aaal_flight.follower.bringup import Bringup
 from aaal_flight.follower.config import FlightConfig
 from aaal_flight.follower.records import FlightResult, telemetry_sample, tick_row
 from aaal_flight.follower.watchdog import LoopWatchdog
@@ -144,8 +145,9 @@ class FlightApp:
         try:
             if self.ground is not None:
                 self._tasks.append(asyncio.create_task(self.ground.run(), name="ground-link"))
-            await self._connect()
-            await self._start_external_vision()
+            # link, external vision first, position, origin/home, parameters, pre-arm checks
+            self.bringup = Bringup(self)
+            await self.bringup.run()
             await self._start_source()
             self._preflight()
             await self._arm_and_take_off()
@@ -191,47 +193,6 @@ class FlightApp:
         self._cancelled_by_signal = True
         if self._main_task is not None and not self._main_task.done():
             self._main_task.cancel()
-
-    async def _connect(self) -> None:
-        self._event("connect", text=f"connecting to {self.cfg.vehicle.url}")
-        await self.link.connect()
-        await self.link.wait_healthy()
-        # BATTERY_STATUS comes at 1 Hz or less: give it its time before the pre-flight check
-        # refuses an unknown battery
-        with contextlib.suppress(VehicleLinkError):
-            await self.link.wait_until(lambda: math.isfinite(self.link.telemetry.battery_frac),
-                                       3.0, "battery telemetry")
-        read = await self.link.configure_params(self.cfg.controller.vehicle.hover_thrust_norm)
-        self._event("params", text="PX4 parameters set", params=read)
-
-    async def _start_external_vision(self) -> None:
-        """Forward the follower's own mocap pose to PX4 (EKF2 external vision), if enabled."""
-        ev = self.cfg.external_vision
-        if not ev.enabled:
-            return
-        from mavsdk.asyncio.plugins.mocap import MocapAsync
-
-        from aaal_flight.edges.external_vision import ExternalVisionForwarder
-        from mocap.streams.zenoh_io import checked_subscriber, open_session
-        z = self.cfg.mocap.zenoh
-        try:
-            session = await asyncio.to_thread(open_session, z)
-        except Exception as exc:  # noqa: BLE001 - zenoh raises its own error types
-            raise PoseSourceError(f"external vision: cannot open Zenoh: {exc}") from None
-        # The same ingest checks as the carrier's pose: EKF2 must not fuse what the app refuses.
-        sub = checked_subscriber(session, keys=z.keys, bodies=[ev.body], clock=self.clock,
-                                 cfg=self.cfg.mocap.plausibility)
-        from mocap.streams.clock_sync import ClockServer
-        clock_server = ClockServer(session, z.keys, clock=self.clock)  # docs/mocap.md, Clocks
-        self._closers.append(sub.close)
-        self._closers.append(clock_server.close)
-        self._closers.append(session.close)
-        fwd = ExternalVisionForwarder(sub.latest, MocapAsync(self.link.system).set_odometry, ev,
-                                      clock=self.clock)
-        self.external_vision = fwd
-        self._tasks.append(asyncio.create_task(fwd.run(), name="external-vision"))
-        self._event("external_vision", text=f"forwarding {ev.body!r} to PX4 at "
-                                             f"{ev.rate_hz:g} Hz")
 
     async def _start_source(self) -> None:
         await self.source.start()

@@ -3,16 +3,22 @@
 One command a team runs before every flight (``aaal dry-run``):
 
 1. start the stub world in its own process (``python -m sim_stub run``): follower (system 1)
-   and carrier (system 2) on their own UDP ports, true poses on Zenoh in the ``mocap/`` format
-   and, for the camera source, the follower camera's rendered frames;
-2. run the flight app (``FlightApp``) against it: connect, check, arm, take off;
-3. once the follower is up, fly the carrier through MAVLink with ``aaal carrier``'s flight
+   and carrier (system 2), indoor PX4s without GNSS (EKF2 set up for external vision, as an
+   arena's PX4 is), on their own UDP ports, true poses on Zenoh in the ``mocap/`` format and,
+   for the camera source, the follower camera's rendered frames;
+2. start one ``aaal ev-bridge`` per vehicle (its own process): it owns the vehicle's MAVLink
+   link, feeds PX4 the mocap pose as external vision, sets the origin, and forwards the link to
+   the app (follower) and to the carrier flight;
+3. run the flight app (``FlightApp``) against it: connect through the bridge, check that EV
+   flows and PX4's position agrees with the mocap, origin and home, arm, take off;
+4. once the follower is up, fly the carrier through MAVLink with ``aaal carrier``'s flight
    (``fly_carrier``): take off, move under the follower, wait;
-4. the start gate: the carrier starts its trajectory (ω ramps up); with mocap the landing
+5. the start gate: the carrier starts its trajectory (ω ramps up); with mocap the landing
    starts once the carrier is at full speed; with the camera the follower starts tracking at
    once (the pad must stay in view while the carrier speeds up) but stays in synchronization
    (q = 0) until the carrier is at full speed: the approach gate;
-5. the follower lands; the carrier is told to land; the stub stops; the report is written.
+6. the follower lands; the carrier is told to land; bridges and stub stop; the report is
+   written.
 
 Only this module and the runner may import ``sim_stub`` (DESIGN.md); here it is the port helper
 and the stub's own command line, run as a subprocess.
@@ -98,13 +104,18 @@ class StubProcess:
 
     def __init__(self, base_port: int, zenoh_port: int, mocap_rate_hz: float,
                  camera_rate_hz: float, max_duration_s: float = 600.0,
-                 camera_latency_s: float = 0.0) -> None:
+                 camera_latency_s: float = 0.0, gps: bool = True,
+                 params: tuple[tuple[str, float], ...] = ()) -> None:
+        # gps: an outdoor PX4 (--gps); False: the stub's default indoor PX4, which needs the
+        # external vision an ev-bridge sends before it has any position
         self.args = [sys.executable, "-m", "sim_stub", "run", "--vehicles", "2",
+                     *(["--gps"] if gps else []),
                      "--duration", f"{max_duration_s:g}",
                      "--base-port", str(base_port), "--zenoh", "peer",
                      "--zenoh-listen", str(zenoh_port), "--mocap-rate", f"{mocap_rate_hz:g}",
                      "--camera-rate", f"{camera_rate_hz:g}",
-                     "--camera-latency-ms", f"{camera_latency_s * 1e3:g}", "--json"]
+                     "--camera-latency-ms", f"{camera_latency_s * 1e3:g}", "--json",
+                     *(a for n, v in params for a in ("--param", f"{n}={v:g}"))]
         self.proc: subprocess.Popen | None = None
         self.info: dict = {}
         self.final: dict = {}
@@ -138,6 +149,74 @@ class StubProcess:
             await asyncio.to_thread(p.wait)
 
 
+# The arena's PX4 parameters (docs/arena.md), as the stub's PX4s are configured: EKF2 fuses the
+# external vision for position, height and yaw, no GPS; the EV delay is the mocap latency plus
+# the bridge's sampling (5 ms + ~12 ms on average here).
+ARENA_PX4_PARAMS = (("EKF2_EV_CTRL", 15), ("EKF2_HGT_REF", 3), ("EKF2_GPS_CTRL", 0),
+                    ("EKF2_EV_DELAY", 15.0))
+
+
+class BridgeProcess:
+    """``aaal ev-bridge`` in a child process (``--json``), stopped with SIGINT."""
+
+    def __init__(self, config: str, overrides: list[str], max_duration_s: float,
+                 label: str = "follower") -> None:
+        self.label = label
+        self.args = [sys.executable, "-m", "aaal_flight", "ev-bridge", config, "--json",
+                     "--duration", f"{max_duration_s:g}"]
+        for o in overrides:
+            self.args += ["--set", o]
+        self.proc: subprocess.Popen | None = None
+        self.final: dict = {}
+        self._reader: asyncio.Future | None = None
+
+    async def start(self, timeout_s: float = 40.0) -> None:
+        self.proc = subprocess.Popen(self.args, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                                     text=True, start_new_session=True,
+                                     preexec_fn=_die_with_parent)
+        line = await asyncio.wait_for(asyncio.to_thread(self.proc.stdout.readline), timeout_s)
+        if '"status"' not in line:
+            err = self.proc.stderr.read() if self.proc.poll() is not None else ""
+            raise DryRunError(f"the {self.label} ev-bridge did not start: {line!r} "
+                              f"{err[-2000:]}")
+        # keep reading its status lines so the pipe never fills
+        self._reader = asyncio.ensure_future(asyncio.to_thread(self._drain))
+
+    def _drain(self) -> None:
+        assert self.proc is not None and self.proc.stdout is not None
+        for line in self.proc.stdout:
+            with contextlib.suppress(json.JSONDecodeError):
+                d = json.loads(line)
+                if "final" in d:
+                    self.final = d["final"]
+
+    async def stop(self) -> None:
+        p = self.proc
+        if p is None:
+            return
+        if p.poll() is None:
+            with contextlib.suppress(ProcessLookupError):
+                os.killpg(p.pid, signal.SIGINT)
+            try:
+                await asyncio.wait_for(asyncio.to_thread(p.wait), 10.0)
+            except TimeoutError:
+                with contextlib.suppress(ProcessLookupError):
+                    os.killpg(p.pid, signal.SIGKILL)
+                await asyncio.to_thread(p.wait)
+        if self._reader is not None:
+            with contextlib.suppress(Exception):
+                await asyncio.wait_for(self._reader, 5.0)
+
+
+def bridge_overrides(body: str, px4_port: int, app_port: int, zenoh_port: int) -> list[str]:
+    """The ev-bridge's config overrides for one stub vehicle: PX4's port, where to forward."""
+    ep = f'["tcp/127.0.0.1:{zenoh_port}"]'
+    return ["external_vision.enabled=true", f"external_vision.body={body}",
+            f"external_vision.bridge.px4_url=udpin://0.0.0.0:{px4_port}",
+            f'external_vision.bridge.forward_urls=["udpout://127.0.0.1:{app_port}"]',
+            f"mocap.zenoh.connect={ep}"]
+
+
 def carrier_config(opts: DryRunOptions) -> CarrierConfig:
     """The carrier's trajectory, placed so its start point lies under the follower's take-off
     column (the stub's follower starts at the origin): the camera sees the pad from the start."""
@@ -148,9 +227,9 @@ def carrier_config(opts: DryRunOptions) -> CarrierConfig:
                          radius_m=r, omega_rad_s=opts.omega_rad_s, ramp_s=opts.ramp_s)
 
 
-def flight_config(opts: DryRunOptions, base_port: int, zenoh_port: int) -> FlightConfig:
+def flight_config(opts: DryRunOptions, app_port: int, zenoh_port: int) -> FlightConfig:
     ep = f'["tcp/127.0.0.1:{zenoh_port}"]'
-    ov = [f"vehicle.url=udpin://0.0.0.0:{base_port}", f"mocap.zenoh.connect={ep}",
+    ov = [f"vehicle.url=udpin://0.0.0.0:{app_port}", f"mocap.zenoh.connect={ep}",
           f"camera.zenoh.connect={ep}", f"source={opts.source}"]
     if opts.estimator:
         ov.append(f"controller.estimator.kind={opts.estimator}")
@@ -177,14 +256,20 @@ async def dry_run(opts: DryRunOptions, progress: Callable[[str], None] = lambda 
     from aaal_flight.edges.vehicle_link import VehicleLinkConfig
 
     base_port, zenoh_port = free_udp_port(), free_tcp_port()
+    app_port, carrier_app_port = free_udp_port(), free_udp_port()
     traj = carrier_config(opts)
-    cfg = flight_config(opts, base_port, zenoh_port)  # config errors before anything starts
+    cfg = flight_config(opts, app_port, zenoh_port)  # config errors before anything starts
     stub = StubProcess(base_port, zenoh_port, opts.mocap_rate_hz,
                        opts.camera_rate_hz if opts.source == "camera" else 0.0,
                        max_duration_s=opts.timeout_s + 120.0,
-                       camera_latency_s=opts.camera_latency_s)
+                       camera_latency_s=opts.camera_latency_s, gps=False,
+                       params=ARENA_PX4_PARAMS)
+    bridges = [BridgeProcess(opts.config, bridge_overrides(body, port, fwd, zenoh_port),
+                             opts.timeout_s + 120.0, label=body)
+               for body, port, fwd in (("follower", base_port, app_port),
+                                       ("carrier", base_port + 1, carrier_app_port))]
     progress(f"starting the stub world (MAVLink {base_port}/{base_port + 1}, "
-             f"Zenoh tcp/127.0.0.1:{zenoh_port})")
+             f"Zenoh tcp/127.0.0.1:{zenoh_port}) and an ev-bridge per vehicle")
     signals = FlightSignals()
     events: dict[str, float] = {}
 
@@ -202,7 +287,7 @@ async def dry_run(opts: DryRunOptions, progress: Callable[[str], None] = lambda 
                 or not np.isfinite(app.link.telemetry.p_enu_m[2]):
             await asyncio.sleep(0.05)
         carrier_task = asyncio.create_task(fly_carrier(
-            VehicleLinkConfig(url=f"udpin://0.0.0.0:{base_port + 1}"), traj,
+            VehicleLinkConfig(url=f"udpin://0.0.0.0:{carrier_app_port}"), traj,
             CarrierFlightConfig(), duration_s=opts.timeout_s, signals=signals,
             on_event=on_carrier_event), name="carrier-flight")
 
@@ -234,6 +319,8 @@ async def dry_run(opts: DryRunOptions, progress: Callable[[str], None] = lambda 
     carrier_out: dict = {}
     try:
         await stub.start()
+        for b in bridges:
+            await b.start()
         launcher = asyncio.create_task(start_carrier_when_follower_is_up())
         progress("follower: connecting, checks, take-off")
         try:
@@ -250,6 +337,8 @@ async def dry_run(opts: DryRunOptions, progress: Callable[[str], None] = lambda 
                 carrier_out = res.to_json()
             except (TimeoutError, Exception) as exc:  # noqa: BLE001 - report, do not mask
                 carrier_out = {"outcome": "unknown", "reason": repr(exc)}
+        for b in bridges:
+            await b.stop()
         await stub.stop()
     # The stub world has the last word on what physically happened: a landing the app
     # believes in but the stub saw as a crash (hard or off-pad touchdown) is no landing.

@@ -61,13 +61,28 @@ FAST_FLIGHT_PARAMS = {"MIS_TAKEOFF_ALT": 1.5, "MPC_LAND_SPEED": 1.2, "COM_DISARM
 
 @pytest.fixture
 async def stub() -> AsyncIterator[StubWorld]:
-    """One follower (system 1) sending to a free port, with :data:`FAST_FLIGHT_PARAMS`."""
-    async with running_stub(vehicles=1, params=FAST_FLIGHT_PARAMS) as world:
+    """One GPS-equipped follower (system 1) sending to a free port, with
+    :data:`FAST_FLIGHT_PARAMS`: the outdoor PX4 the wire and rule tests fly."""
+    async with running_stub(vehicles=1, params=FAST_FLIGHT_PARAMS, gps=True) as world:
         yield world
 
 
 @pytest.fixture
 async def stub_pair() -> AsyncIterator[StubWorld]:
-    """Follower (system 1) and carrier (system 2), each on its own free port (fast params)."""
-    async with running_stub(vehicles=2, params=FAST_FLIGHT_PARAMS) as world:
+    """GPS-equipped follower (system 1) and carrier (system 2), each on its own free port."""
+    async with running_stub(vehicles=2, params=FAST_FLIGHT_PARAMS, gps=True) as world:
         yield world
+
+
+@pytest.fixture
+async def indoor_stub() -> AsyncIterator[StubWorld]:
+    """One indoor follower (the stub's default: no GNSS, position only from external vision)
+    with EKF2 set up for EV as an arena would (EKF2_EV_CTRL = 15, EKF2_HGT_REF = 3)."""
+    async with running_stub(vehicles=1, params={**FAST_FLIGHT_PARAMS, **ARENA_EKF2_PARAMS}
+                            ) as world:
+        yield world
+
+
+# What an arena sets so that EKF2 fuses the mocap (docs/arena.md).
+ARENA_EKF2_PARAMS = {"EKF2_EV_CTRL": 15, "EKF2_HGT_REF": 3, "EKF2_GPS_CTRL": 0,
+                     "EKF2_EV_DELAY": 10.0}

@@ -176,8 +176,9 @@ def test_that_position_setpoint_is_tracked():
 
 
 def _pair_world() -> StubWorld:
-    return StubWorld([StubVehicleConfig(name="follower", system_id=1),
-                      StubVehicleConfig(name="carrier", system_id=2, p0_enu_m=(3.0, 0.0, 0.0))])
+    return StubWorld([StubVehicleConfig(name="follower", system_id=1, gps=True),
+                      StubVehicleConfig(name="carrier", system_id=2, p0_enu_m=(3.0, 0.0, 0.0),
+                                        gps=True)])
 
 
 def _fly_world(world: StubWorld, seconds: float, t0: float, each=None) -> float:

@@ -75,7 +75,7 @@ async def test_that_true_poses_and_frames_arrive_on_zenoh():
     subs = [sub_session.declare_subscriber("aaal/mocap/*/pose", on_pose),
             sub_session.declare_subscriber(image_key("follower"), on_frame)]
     try:
-        async with running_stub(vehicles=2) as world:
+        async with running_stub(vehicles=2, gps=True) as world:
             world.streams = ZenohStreams(
                 pub_session, ["follower", "carrier", "pad"],
                 PoseStreamConfig(rate_hz=50.0, latency_s=0.0),
@@ -114,7 +114,7 @@ async def test_that_frames_are_published_their_latency_after_capture_and_keep_it
 
     sub = sub_session.declare_subscriber(image_key("follower"), on_frame)
     try:
-        async with running_stub(vehicles=2) as world:
+        async with running_stub(vehicles=2, gps=True) as world:
             world.streams = ZenohStreams(pub_session, ["follower", "pad"],
                                          PoseStreamConfig(rate_hz=0.0),
                                          CameraStreamConfig(rate_hz=10.0, latency_s=0.1))

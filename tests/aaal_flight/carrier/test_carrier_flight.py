@@ -50,7 +50,7 @@ async def _sample_truth(vehicle, out: list, period_s: float = 0.02) -> None:
 async def test_that_the_flown_circle_matches_the_commanded_one(omega, end_by):
     traj = replace(CIRCLE, omega_rad_s=omega)
     fly_s = 7.0  # trajectory time: 2 s ramp + 5 s at full ω
-    async with running_stub(vehicles=2) as world:
+    async with running_stub(vehicles=2, gps=True) as world:
         carrier = world.vehicle("carrier")
         truth: list = []
         sampler = asyncio.create_task(_sample_truth(carrier, truth))
@@ -94,7 +94,7 @@ async def test_that_the_flown_circle_matches_the_commanded_one(omega, end_by):
 
 
 async def test_that_an_abort_stops_the_carrier_into_hold():
-    async with running_stub(vehicles=2) as world:
+    async with running_stub(vehicles=2, gps=True) as world:
         carrier = world.vehicle("carrier")
         signals = FlightSignals()
         signals.start.set()
@@ -117,7 +117,7 @@ async def test_that_an_abort_stops_the_carrier_into_hold():
 
 
 async def test_that_a_trajectory_outside_the_fence_is_refused_without_connecting():
-    async with running_stub(vehicles=2) as world:
+    async with running_stub(vehicles=2, gps=True) as world:
         carrier = world.vehicle("carrier")
         res = await fly_carrier(VehicleLinkConfig(url=carrier.mavsdk_url),
                                 replace(CIRCLE, radius_m=2.9), FLIGHT)
@@ -130,7 +130,7 @@ async def test_that_the_vehicle_tilt_limit_refuses_omega_before_arming():
     cfgs = _carrier_configs(param_overrides=(("MPC_TILTMAX_AIR", 20.0),))
     flight = replace(FLIGHT, limits=replace(FLIGHT.limits, speed_max_m_s=5.0))
     fast = replace(CIRCLE, omega_rad_s=2.0)
-    async with running_stub(cfgs) as world:
+    async with running_stub(cfgs, gps=True) as world:
         carrier = world.vehicle("carrier")
         res = await fly_carrier(VehicleLinkConfig(url=carrier.mavsdk_url), fast, flight)
         assert res.outcome == "refused", res
@@ -144,7 +144,7 @@ async def test_that_aaal_carrier_flies_a_figure_eight_and_lands(capsys):
     import json
 
     from aaal_flight.cli import main
-    async with running_stub(vehicles=2) as world:
+    async with running_stub(vehicles=2, gps=True) as world:
         carrier = world.vehicle("carrier")
         # the command runs its own event loop: in a thread, beside the stub's loop
         code = await asyncio.to_thread(main, [

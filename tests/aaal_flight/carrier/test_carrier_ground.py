@@ -28,7 +28,7 @@ CIRCLE = CarrierConfig(kind="circle", center_enu_m=(0.0, 0.0, 1.5), radius_m=1.0
 
 async def test_that_the_operator_starts_and_aborts_the_carrier(broker: Broker):  # noqa: F811
     ground = GroundLink(broker.link_config(telemetry_rate_hz=20.0))
-    async with running_stub(vehicles=2) as world, operator(broker) as op:
+    async with running_stub(vehicles=2, gps=True) as world, operator(broker) as op:
         carrier = world.vehicle("carrier")
         args = argparse.Namespace(connect=carrier.mavsdk_url, wait_start=True, duration_s=30.0)
         flight = asyncio.create_task(_fly(args, CIRCLE, CarrierFlightConfig(), ground))

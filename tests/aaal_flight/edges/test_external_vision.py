@@ -149,7 +149,7 @@ async def test_that_the_stub_vehicle_receives_odometry_in_ned_frd_at_the_set_rat
     th.start()
     cfg = ExternalVisionConfig(rate_hz=40.0)
     try:
-        async with running_stub(vehicles=1) as world:
+        async with running_stub(vehicles=1, gps=True) as world:
             v = world.vehicles[0]
             async with mavsdk_system(v.mavsdk_url) as system:
                 await wait_for(lambda: sub.latest("follower") is not None, 5.0, "mocap")

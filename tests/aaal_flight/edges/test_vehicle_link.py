@@ -24,7 +24,7 @@ async def _fly_to_offboard(link: VehicleLink) -> None:
 
 
 async def test_that_offboard_attitude_flies_and_a_silent_loop_trips_px4s_failsafe():
-    async with running_stub(vehicles=1) as world:
+    async with running_stub(vehicles=1, gps=True) as world:
         stub = world.vehicles[0]
         async with VehicleLink(VehicleLinkConfig(url=stub.mavsdk_url)) as link:
             await _fly_to_offboard(link)
@@ -57,7 +57,7 @@ async def test_that_offboard_requested_without_a_setpoint_stream_is_refused():
 
 
 async def test_that_the_watchdog_hold_works_from_another_thread():
-    async with running_stub(vehicles=1) as world:
+    async with running_stub(vehicles=1, gps=True) as world:
         async with VehicleLink(VehicleLinkConfig(url=world.vehicles[0].mavsdk_url)) as link:
             await _fly_to_offboard(link)
             th = threading.Thread(target=link.hold_nowait)  # as the loop watchdog does
@@ -75,7 +75,7 @@ async def test_that_an_unreachable_vehicle_is_a_clear_error():
 
 
 async def test_that_a_hover_thrust_mismatch_is_refused_before_arming():
-    async with running_stub(vehicles=1) as world:
+    async with running_stub(vehicles=1, gps=True) as world:
         stub = world.vehicles[0]
         async with VehicleLink(VehicleLinkConfig(url=stub.mavsdk_url)) as link:
             await link.wait_healthy()

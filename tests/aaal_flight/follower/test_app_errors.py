@@ -57,7 +57,7 @@ def test_that_a_missing_calibration_file_is_refused_at_start(tmp_path):
      "mocap: no pose of 'pad' on aaal/mocap/pad/pose within 1 s"),
 ])
 async def test_that_a_missing_pose_source_stops_before_arming(tmp_path, overrides, message):
-    async with running_stub(vehicles=1) as world:
+    async with running_stub(vehicles=1, gps=True) as world:
         stub = world.vehicles[0]
         cfg = load_flight_config(DRY, [f"vehicle.url={stub.mavsdk_url}", *overrides])
         result = await FlightApp(cfg, log_dir=tmp_path).run()
