@@ -11,10 +11,14 @@ from sim_stub.world_streams import PoseStreamConfig, ZenohStreams
 
 
 @contextlib.asynccontextmanager
-async def in_process_world(*overrides: str):
-    """Yields ``(FlightConfig, follower stub vehicle)``; ``overrides`` go to the config."""
+async def in_process_world(*overrides: str, gps: bool = True,
+                           params: dict[str, float] | None = None):
+    """Yields ``(FlightConfig, follower stub vehicle)``; ``overrides`` go to the config.
+
+    ``gps``: GPS-equipped stub PX4s (the default here); False: the indoor ones, positioned only
+    by the external vision they receive (give them ``params`` that make EKF2 fuse it)."""
     zport = free_tcp_port()
-    async with running_stub(vehicles=2, gps=True) as world:
+    async with running_stub(vehicles=2, gps=gps, params=params) as world:
         session = open_session(loopback_config(listen_port=zport))
         world.streams = ZenohStreams(session, ["follower", "carrier", "pad"],
                                      PoseStreamConfig(rate_hz=120.0))
@@ -24,7 +28,7 @@ async def in_process_world(*overrides: str):
                 f"vehicle.url={follower.mavsdk_url}",
                 f'mocap.zenoh.connect=["tcp/127.0.0.1:{zport}"]',
                 "vehicle.takeoff_altitude_m=1.2",
-                # a GPS stub: PX4's position is not the mocap here
+                # by default PX4's position is not the mocap here (a GPS stub)
                 "external_vision.enabled=false", *overrides])
             yield cfg, follower
         finally:

@@ -6,11 +6,14 @@ import pytest
 
 from aaal_flight.follower.app import FlightApp
 from tests.aaal_flight.follower.stub_world import in_process_world
+from tests.sim_stub.conftest import ARENA_EKF2_PARAMS
 
 
 @pytest.mark.slow
 async def test_that_the_app_lands_and_forwards_external_vision_to_px4(tmp_path):
-    async with in_process_world("external_vision.enabled=true") as (cfg, follower):
+    # an indoor PX4: its only position is the ODOMETRY the app's own forwarder sends
+    async with in_process_world("external_vision.enabled=true", "external_vision.forwarder=app",
+                                gps=False, params=ARENA_EKF2_PARAMS) as (cfg, follower):
         app = FlightApp(cfg, log_dir=tmp_path)
         result = await app.run()
     assert result.landed, result.reason
@@ -25,3 +28,4 @@ async def test_that_the_app_lands_and_forwards_external_vision_to_px4(tmp_path):
     # check only (a loaded shared machine is slower: rates are measured in bench/, not here)
     assert 10.0 <= rate <= 42.0
     assert app.external_vision.counters.errors == 0
+    assert follower.sim.nav.ev_fused > 20 and follower.sim.home_enu_m is not None
