@@ -66,7 +66,10 @@ class RowFlight:
         self.opts = DryRunOptions(source=spec.source, omega_rad_s=mopts.omega_rad_s,
                                   log_dir=str(self.row_dir))
         self.traj = carrier_config(self.opts)
-        self.overrides: list[str] = []
+        # the fault matrix still flies the GPS stub (StubProcess's default) with the relay in
+        # front of it, so PX4's position is not the mocap here (moving it indoors, an ev-bridge
+        # behind the relay, is a follow-up of issue 16)
+        self.overrides: list[str] = ["external_vision.enabled=false"]
         self.relay = MavlinkRelay(stub_port, self.app_port)
         self.carrier_relay: MavlinkRelay | None = None
         self.drag: CarrierDrag | None = None
