@@ -31,6 +31,7 @@ COMMANDS: dict[str, str] = {
     "mocap-bridge": "aaal_flight.commands.mocap_bridge",
     "mocap-status": "aaal_flight.commands.mocap_status",
     "pad": "aaal_flight.commands.pad",
+    "preflight": "aaal_flight.commands.preflight",
     "report": "aaal_flight.commands.report",
     "sim": "aaal_flight.commands.sim",
     "sweep": "aaal_flight.commands.sweep",

@@ -59,7 +59,9 @@ def test_that_a_missing_calibration_file_is_refused_at_start(tmp_path):
 async def test_that_a_missing_pose_source_stops_before_arming(tmp_path, overrides, message):
     async with running_stub(vehicles=1, gps=True) as world:
         stub = world.vehicles[0]
-        cfg = load_flight_config(DRY, [f"vehicle.url={stub.mavsdk_url}", *overrides])
+        # a GPS stub: PX4's position is not the mocap, no ev-bridge
+        cfg = load_flight_config(DRY, [f"vehicle.url={stub.mavsdk_url}",
+                                       "external_vision.enabled=false", *overrides])
         result = await FlightApp(cfg, log_dir=tmp_path).run()
         assert not result.landed and message in result.reason
         assert not stub.sim.armed
