@@ -317,7 +317,11 @@ class MavlinkVehicle(Px4Telemetry, asyncio.DatagramProtocol):
         elif kind != "VISION_POSITION_ESTIMATE":  # ATT_POS_MOCAP
             self.recorder.counts["EV_NOT_FOR_EKF2"] += 1
             return
-        self.sim.ev_sample(t, ned_to_enu(np.array([msg.x, msg.y, msg.z], dtype=float)))
+        # received "now" on the simulated PX4's own clock (the physics time): the mocap stamps
+        # its poses with the physics step they show, so a world running behind the wall clock
+        # (CPU starved) must not turn that backlog into a position error
+        self.sim.ev_sample(self.sim.t_s, ned_to_enu(np.array([msg.x, msg.y, msg.z],
+                                                             dtype=float)))
 
     def _on_set_gps_global_origin(self, msg, t: float, t_mono: float) -> None:
         """SET_GPS_GLOBAL_ORIGIN → EKF2's origin; PX4 answers with GPS_GLOBAL_ORIGIN."""
