@@ -45,7 +45,7 @@ async def test_that_offboard_attitude_flies_and_a_silent_loop_trips_px4s_failsaf
 
 async def test_that_offboard_requested_without_a_setpoint_stream_is_refused():
     # PX4 switches to OFFBOARD only while setpoints arrive: the caller streams first
-    async with running_stub(vehicles=1) as world:
+    async with running_stub(vehicles=1, gps=True) as world:
         async with VehicleLink(VehicleLinkConfig(url=world.vehicles[0].mavsdk_url)) as link:
             await link.wait_healthy()
             await link.arm()
