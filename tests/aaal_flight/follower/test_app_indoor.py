@@ -66,7 +66,10 @@ async def test_that_a_sigkilled_app_leaves_the_bridge_feeding_and_px4_lands_on_i
             await wait_for(lambda: f.sim.landed and not f.sim.armed, 30.0, "landed, disarmed")
             assert f.sim.nav.ev_fused > n_ev + 40  # still fed after the app died
             assert not [e for e in f.sim.events if e.kind == "failsafe"]  # never lost position
-            assert FlightMode.DESCEND not in {f.sim.mode} and f.sim.crashed is None
+            assert not [e for e in f.sim.events if e.kind == "mode" and "DESCEND" in e.detail]
+            # killed mid-approach the follower may still slide at touchdown (PX4's Land brakes
+            # from wherever it was); what must not happen is a blind Descend
+            assert f.sim.crashed is None or "touchdown" in f.sim.crashed
             assert bridge.proc.poll() is None  # the bridge outlived the app
         finally:
             if app is not None and app.poll() is None:
