@@ -57,6 +57,10 @@ def run(args: argparse.Namespace) -> int:
                  else (int(table.get("seed", 0)),))
     except ValueError as exc:
         raise ConfigError("command line", "--param/--seeds", str(exc)) from None
+    keys = [p.key for p in params]
+    if len(set(keys)) != len(keys) or "seed" in keys:
+        raise ConfigError("command line", "--param", f"each key once and not seed (use "
+                          f"--seeds), got {', '.join(keys)}")
     corners = grid.envelope_corners(table, args.scenario) if args.envelope else None
     cells = grid.make_cells(table, args.scenario, params, seeds, corners)
     grid.check_cells(cells)  # a bad key refuses the grid before any landing runs

@@ -92,6 +92,9 @@ def test_that_a_bad_key_refuses_the_grid_before_any_landing(tmp_path, capsys):
     rc = main(["grid", QUICK, "--param", "carrier.omega=0.5:1.0:0.5", "--out",
                str(tmp_path / "g"), "--jobs", "1"])
     assert rc == 2 and "carrier.omega" in capsys.readouterr().err
+    for twice in (["--param", "seed=1:3:1"], ["--param", "carrier.omega_rad_s=1.0"] * 2):
+        assert main(["grid", QUICK, *twice, "--out", str(tmp_path / "g"), "--jobs", "1"]) == 2
+        assert "--param" in capsys.readouterr().err
 
 
 @pytest.fixture(scope="module")
@@ -124,6 +127,21 @@ def test_that_local_processes_and_a_dask_cluster_give_the_same_rows(cluster):
     assert len({r["touchdown_error_m"] for r in local.done}) > 1  # the seeds do matter
     for a, b in zip(comparable(local.rows), comparable(remote.rows), strict=True):
         assert a == b
+
+
+def test_that_the_commands_take_the_cluster_by_its_address(cluster, tmp_path, capsys):
+    sets = sum((["--set", s] for s in NOISY), [])
+    for name, where in (("local", ["--jobs", "2"]),
+                        ("dask", ["--scheduler", cluster.scheduler_address])):
+        assert main(["grid", QUICK, *sets, "--param", "carrier.omega_rad_s=0.5,1.5",
+                     "--seeds", "4-5", "--out", str(tmp_path / name), "--json", *where]) == 0
+        assert json.loads(capsys.readouterr().out)["executor"].startswith(name)
+    local, dask_rows = (comparable(pq.read_table(tmp_path / f"{n}.parquet").to_pylist())
+                        for n in ("local", "dask"))
+    assert local == dask_rows
+    assert main(["sweep", QUICK, "--param", "carrier.omega_rad_s", "--lo", "0.5", "--hi", "1.5",
+                 "--tol", "0.5", "--json", "--scheduler", cluster.scheduler_address]) == 0
+    assert json.loads(capsys.readouterr().out)["max_value"] == 1.5
 
 
 @pytest.mark.parametrize("backend", ["local", "dask"])
