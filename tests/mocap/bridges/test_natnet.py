@@ -178,7 +178,7 @@ def test_that_the_bridge_streams_from_a_natnet_server_over_udp_end_to_end() -> N
     statuses = []
     status_sub = session.declare_subscriber(
         all_status_key(KeyConfig()), lambda s: statuses.append(decode_status(s.payload.to_bytes())))
-    with NatNetServerSim(rate_hz=120, client_timeout_s=0.8) as sim:
+    with NatNetServerSim(rate_hz=120, client_timeout_s=1.5) as sim:
         proc = subprocess.Popen(_bridge_cmd(z_port, sim.port, "--idle-timeout-s", "1.5"),
                                 stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
         try:
@@ -198,7 +198,7 @@ def test_that_the_bridge_streams_from_a_natnet_server_over_udp_end_to_end() -> N
                               timeout_s=5)
             # Keep-alives hold the unicast stream beyond the server's client timeout.
             n_before = sim.frames_sent
-            assert wait_until(lambda: sim.frames_sent > n_before + 120, timeout_s=10)
+            assert wait_until(lambda: sim.frames_sent > n_before + 240, timeout_s=15)
             assert sim.connects == 1 and sim.keepalives >= 3 and sim.modeldef_requests >= 2
             assert sim.requested_version[:2] == (4, 1)
         finally:
