@@ -121,6 +121,11 @@ class VehicleLinkConfig:
     offboard_prestream_s: float = field(default=1.5, metadata=bounds(1.1, 5.0))
     # at q = 2: "disarm" (the follower rests on the pad), "land" (PX4 land mode) or "hold"
     on_landed: Literal["disarm", "land", "hold"] = "disarm"
+    # The vehicle's MAVLink ids (PX4's MAV_SYS_ID, and MAV_COMP_ID_AUTOPILOT1 = 1): only this
+    # autopilot is connected to, and telemetry from any other system or component (compid 0
+    # included) is ignored and counted, never obeyed.
+    system_id: int = field(default=1, metadata=bounds(1, 255))
+    component_id: int = field(default=1, metadata=bounds(1, 255))
 
 
 @dataclass
@@ -175,6 +180,8 @@ class VehicleLink:
         self.telemetry = Telemetry()
         self.vehicle_clock = VehicleClock()
         self.telemetry_malformed = 0  # raw position/attitude messages that did not parse
+        self.telemetry_foreign = 0  # raw position/attitude messages from another sys/compid
+        self.foreign_systems: set[int] = set()  # other system ids heard while connecting
         self._on_position = on_position
         self._on_attitude = on_attitude
         self._mavsdk: Mavsdk | None = None
@@ -203,17 +210,34 @@ class VehicleLink:
             await self.close()
             raise VehicleLinkError(f"cannot open vehicle connection {self.cfg.url!r}: {exc}"
                                    ) from None
-        system = await self._mavsdk.first_autopilot(timeout_s=self.cfg.connect_timeout_s)
+        system = await self._expected_autopilot()
         if system is None:
             await self.close()
-            raise VehicleLinkError(f"no PX4 autopilot answered on {self.cfg.url!r} within "
+            others = (f"; heard only system(s) {sorted(self.foreign_systems)}"
+                      if self.foreign_systems else "")
+            raise VehicleLinkError(f"no PX4 autopilot answered on {self.cfg.url!r} as system "
+                                   f"id {self.cfg.system_id} within "
                                    f"{self.cfg.connect_timeout_s:g} s (is the vehicle on, "
-                                   "and the URL the one it sends to?)")
+                                   f"and the URL the one it sends to?){others}")
         self.system = system
-        self._target_sys = await system.get_system_id()
+        self._target_sys = self.cfg.system_id
         self._direct = MavlinkDirectAsync(system)
         self.telemetry.connected = True
         await self._start_telemetry()
+
+    async def _expected_autopilot(self):  # -> mavsdk System | None
+        """The autopilot with the configured system id (not the first one heard: another
+        process on the link could answer first), within ``connect_timeout_s``."""
+        assert self._mavsdk is not None
+        t_end = self.clock() + self.cfg.connect_timeout_s
+        while self.clock() < t_end:
+            for system in await self._mavsdk.get_systems():
+                sid = await system.get_system_id()
+                if sid == self.cfg.system_id and await system.has_autopilot():
+                    return system
+                self.foreign_systems.add(sid)
+            await asyncio.sleep(0.05)
+        return None
 
     async def close(self) -> None:
         for task in self._tasks:
@@ -245,9 +269,12 @@ class VehicleLink:
 
         def fields(m, names: tuple[str, ...]) -> list[float] | None:
             """The named fields of a raw message from the autopilot, or None (counted) when it
-            comes from another component or does not parse: one bad message must not end the
-            stream (a dead telemetry task would only show as TELEMETRY_LOST, with no why)."""
-            if m.component_id not in (0, 1):  # 1: MAV_COMP_ID_AUTOPILOT1
+            comes from another system or component or does not parse: one bad message must not
+            end the stream (a dead telemetry task would only show as TELEMETRY_LOST, with no
+            why). Compid 0 used to be taken: one spoofed LOCAL_POSITION_NED outside the fence
+            latched LAND."""
+            if m.system_id != self.cfg.system_id or m.component_id != self.cfg.component_id:
+                self.telemetry_foreign += 1
                 return None
             try:
                 f = json.loads(m.fields_json)

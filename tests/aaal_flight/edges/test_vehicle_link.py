@@ -82,3 +82,55 @@ async def test_that_a_hover_thrust_mismatch_is_refused_before_arming():
             with pytest.raises(VehicleLinkError, match="MPC_THR_HOVER"):
                 await link.configure_params(0.75)
             assert not stub.sim.armed
+
+
+def _spoof_attitude(port: int, stop: threading.Event, *, system: int, component: int) -> int:
+    """Another process's view: ATTITUDE_QUATERNION at 80° roll sent to the app's UDP port."""
+    from pymavlink import mavutil
+    m = mavutil.mavlink_connection(f"udpout:127.0.0.1:{port}", source_system=system,
+                                   source_component=component, dialect="common")
+    a = np.radians(80.0) / 2  # FRD roll 80°: q = (cos, sin, 0, 0)
+    n = 0
+    try:
+        while not stop.is_set() and n < 200:  # bounded: at most 200 messages, 4 s
+            m.mav.attitude_quaternion_send(10_000 + n, float(np.cos(a)), float(np.sin(a)),
+                                           0.0, 0.0, 0.0, 0.0, 0.0)
+            n += 1
+            stop.wait(0.02)
+    finally:
+        m.close()
+    return n
+
+
+@pytest.mark.parametrize("system, component", [(1, 0), (1, 42)])
+async def test_that_attitude_from_another_component_is_ignored_and_counted(system, component):
+    # Before, compid 0 was taken as the autopilot: an 80° stream from another process made
+    # the app kill the motors in the air.
+    tilts: list[float] = []
+
+    def on_attitude(t: float, q: np.ndarray) -> None:
+        tilts.append(float(np.degrees(np.arccos(np.clip(quat_to_rotmat(q)[2, 2], -1, 1)))))
+
+    async with running_stub(vehicles=1, gps=True) as world:
+        stub = world.vehicles[0]
+        port = int(stub.mavsdk_url.rsplit(":", 1)[1])
+        async with VehicleLink(VehicleLinkConfig(url=stub.mavsdk_url),
+                               on_attitude=on_attitude) as link:
+            await link.wait_until(lambda: len(tilts) > 5, 10, "attitude telemetry")
+            stop = threading.Event()
+            task = asyncio.create_task(asyncio.to_thread(
+                _spoof_attitude, port, stop, system=system, component=component))
+            await link.wait_until(lambda: link.telemetry_foreign >= 20, 10, "spoofed messages")
+            stop.set()
+            sent = await task
+    assert sent >= 20
+    assert max(tilts) < 10.0, "a spoofed attitude reached the app"
+
+
+async def test_that_only_the_configured_system_id_is_connected_to():
+    async with running_stub(vehicles=1, gps=True) as world:
+        cfg = VehicleLinkConfig(url=world.vehicles[0].mavsdk_url, system_id=7,
+                                connect_timeout_s=3.0)
+        with pytest.raises(VehicleLinkError, match=r"as system id 7 .*heard only system\(s\) \[1\]"):
+            async with VehicleLink(cfg):
+                pass
