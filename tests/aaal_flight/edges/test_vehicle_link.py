@@ -131,6 +131,7 @@ async def test_that_only_the_configured_system_id_is_connected_to():
     async with running_stub(vehicles=1, gps=True) as world:
         cfg = VehicleLinkConfig(url=world.vehicles[0].mavsdk_url, system_id=7,
                                 connect_timeout_s=3.0)
-        with pytest.raises(VehicleLinkError, match=r"as system id 7 .*heard only system\(s\) \[1\]"):
+        with pytest.raises(VehicleLinkError,
+                           match=r"as system id 7 .*heard only system\(s\) \[1\]"):
             async with VehicleLink(cfg):
                 pass
