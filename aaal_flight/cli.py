@@ -28,6 +28,7 @@ COMMANDS: dict[str, str] = {
     "fly": "aaal_flight.commands.fly",
     "grid": "aaal_flight.commands.grid",
     "ground": "aaal_flight.commands.ground",
+    "log": "aaal_flight.commands.log",
     "mocap-bridge": "aaal_flight.commands.mocap_bridge",
     "mocap-status": "aaal_flight.commands.mocap_status",
     "pad": "aaal_flight.commands.pad",

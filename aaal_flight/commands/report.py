@@ -12,7 +12,7 @@ def register(subparsers) -> None:
                               "top view, commands, supervisor)",
                               description="Render PNG plots of a flight log directory "
                               "(the one `aaal fly` / `aaal dry-run` prints).")
-    p.add_argument("log", help="flight log directory (holds ticks.csv and events.jsonl)")
+    p.add_argument("log", help="flight log directory (holds flight.mcap and meta.json)")
     p.add_argument("--out", default=None, help="output directory (default: LOG/report)")
     p.add_argument("--json", action="store_true", help="print the written paths as JSON")
     p.set_defaults(func=run)

@@ -119,6 +119,7 @@ class MocapSource:
         self._clock_server = None
         self._queue: asyncio.Queue | None = None
         self.t_pose_s: float | None = None
+        self.recorder = None  # the flight log: every raw sample is kept (aaal replay)
 
     async def start(self) -> None:
         from mocap.streams.clock_sync import ClockServer
@@ -157,6 +158,8 @@ class MocapSource:
         offset = np.array(self.cfg.pad_offset_body_m)
         while not self._queue.empty():
             msg = self._queue.get_nowait()
+            if self.recorder is not None:
+                self.recorder.mocap_sample(msg)
             if msg.occluded or msg.body != self.cfg.carrier_body:
                 continue
             pad = np.array(msg.p_enu_m) + quat_to_rotmat(np.array(msg.q_wxyz)) @ offset
@@ -210,6 +213,7 @@ class CameraSource:
         self.detector = PadDetector(camera=camera, layout=cfg.layout)
         # the newest frame only: a slow detector never works through a backlog
         self._frames: LatestSlot[tuple[float, int, np.ndarray]] = LatestSlot()
+        self.recorder = None  # the flight log: every captured frame is kept (aaal replay)
         self.frames_malformed = 0
         self._out: list[TargetMeasurement] = []
         self._task: asyncio.Task | None = None
@@ -257,6 +261,8 @@ class CameraSource:
                 self.frames_malformed += 1
                 return
             self._frames.put((msg.t_capture_s, msg.seq, msg.image))
+            if self.recorder is not None:
+                self.recorder.camera_frame(msg.t_capture_s, msg.seq, msg.image)
 
         sub = session.declare_subscriber(image_key(self.cfg.camera_name), on_sample)
         self._closers += [sub.undeclare, session.close]
@@ -283,6 +289,8 @@ class CameraSource:
                     time.sleep(0.005)
                     continue
                 self._frames.put((frame.t_capture_s, frame.seq, frame.image))
+                if self.recorder is not None:
+                    self.recorder.camera_frame(frame.t_capture_s, frame.seq, frame.image)
             grabber.close()
 
         th = threading.Thread(target=grab, name="camera-grab", daemon=True)

@@ -135,7 +135,9 @@ class FlightApp:
         cfg = self.cfg
         self.log = FlightLog(new_flight_dir(self._log_root, self._label),
                              meta={"config": asdict(cfg), "t_start_s": self.clock()},
-                             fsync_period_s=cfg.log.fsync_period_s, clock=self.clock)
+                             fsync_period_s=cfg.log.fsync_period_s, clock=self.clock,
+                             camera_frame_every=cfg.log.camera_frame_every)
+        self.source.recorder = self.log  # the raw inputs, for aaal replay
         self.result.log_dir = str(self.log.dir)
         loop = asyncio.get_running_loop()
         for sig in (signal.SIGINT, signal.SIGTERM):
@@ -468,6 +470,8 @@ class FlightApp:
     def _log(self, row: dict[str, Any]) -> None:
         assert self.log is not None
         self.log.tick(row)
+        vc = self.link.vehicle_clock  # PX4's boot-time offset: the log lines up with its .ulg
+        self.log.vehicle_clock(float(row["t_s"]), vc.offset_s, vc.resets)
         if self.log.failed and not self._log_failure_told:
             self._log_failure_told = True  # the operator must know the log stopped
             if self.ground is not None:

@@ -30,6 +30,8 @@ from safety.config import LimitsConfig, SafetyConfig
 class LogConfig:
     dir: str = "logs"
     fsync_period_s: float = field(default=1.0, metadata=bounds(0.05, 60.0))
+    # keep every n-th camera frame in the flight log (1: every frame, as aaal replay wants)
+    camera_frame_every: int = field(default=1, metadata=bounds(1, 1000))
     report: bool = True  # render the report plots at the end of the flight
 
 

@@ -1,45 +1,71 @@
-"""The flight log: every tick and every decision, written as it happens.
+"""The flight log: every tick, every decision and every raw input, written as it happens.
 
 A flight directory holds
 
-* ``ticks.csv`` — one row per control tick: the inputs with their times, the carrier estimate,
-  the controller's internals (q, e_p, e_v, u_v, u_a, â_d), its command, what the supervisor let
-  through and why. CSV opens in PlotJuggler and pandas as it is; ``aaal report`` plots it.
-* ``events.jsonl`` — one JSON object per line: mode changes, supervisor activations and clears
-  with their reasons, vehicle commands and their results, errors, the summary.
-* ``meta.json`` — the configuration and versions, written first.
+* ``flight.mcap`` — one MCAP file (the ``mcap`` library) that Foxglove and PlotJuggler open as
+  it is. Topics (docs/flight-log.md lists every field):
 
-What survives what: the control loop only queues; the writer thread hands each row to the OS
-as soon as it takes it (line-buffered files), so a Ctrl-C, a crash or a SIGKILL of the app loses
-at most the rows still queued (:meth:`FlightLog.wait_written` waits for them) — the OS holds
-the rest. No write, open or fsync runs on the loop's thread: on an SD card one can block for
-hundreds of milliseconds. An ``fsync`` every ``fsync_period_s`` bounds what a power cut or a
-kernel crash can take to that period; ``meta.json`` and the directory itself are fsynced when
-the log starts. A disk that fails mid-run (full, unplugged, EIO on write or on fsync) marks the
-log failed, counts the lost rows and never raises into the control loop — the flight goes on,
-the app tells the operator over the ground link and puts :attr:`FlightLog.failed` in the
-flight's result. A field that JSON cannot hold is written as its ``str()``; it never stops the
-log.
+  - ``/aaal/tick`` (``aaal.Tick``): one row per control tick — the inputs with their times,
+    the carrier estimate, the controller's internals in the seed's symbols (q, e_p, e_v, u_v,
+    u_a, â_d), its command, what the supervisor let through and why, the PX4 mode;
+  - ``/follower/pose``, ``/carrier/estimate`` (``foxglove.PoseInFrame``) and ``/tf``
+    (``foxglove.FrameTransform``), drawn from the tick row for Foxglove's 3D panel;
+  - ``/aaal/events`` (``aaal.Event``) and ``/aaal/log`` (``foxglove.Log``): mode changes,
+    supervisor activations and clears with their reasons, vehicle commands, errors, summary;
+  - raw inputs, so a flight can be re-run (``aaal replay``): ``/mocap/<body>``
+    (``aaal.MocapSample``, every sample with its capture and receive times) and
+    ``/camera/image`` (``foxglove.CompressedImage``, JPEG, every ``camera_frame_every``-th
+    frame, stamped with its capture time);
+  - ``/px4/clock`` (``aaal.VehicleClock``): PX4's boot-time offset (local − boot) as
+    :class:`~aaal_flight.edges.vehicle_clock.VehicleClock` estimates it, so the log lines up
+    with the vehicle's ``.ulg`` (``aaal report --ulog``).
+
+  Message ``log_time`` is the app's monotonic clock (ns); a raw input's is its capture time.
+* ``meta.json`` — the configuration and versions, written (and fsynced) first.
+
+What survives what. The control loop only puts copies of its messages on a queue; a writer
+thread of its own opens the files (``meta.json`` and the directory fsynced first), encodes the
+messages (JPEG too), writes them in small chunks and closes the chunk in progress every
+``flush_period_s`` (50 ms), handing it to the OS: a Ctrl-C, a crash or a SIGKILL of the app
+loses at most that last period. An ``fsync`` every ``fsync_period_s``, in the same thread (on an
+SD card an fsync can block for hundreds of milliseconds: never in the control loop), bounds
+what a power cut can take. A file cut mid-chunk (no footer, a half-written record) reads back
+to its last whole chunk (:mod:`aaal_flight.log.reader`) and ``aaal log recover`` rewrites it as
+a valid MCAP. A disk that fails (full, unplugged) makes the writer thread mark the log failed
+and count what is lost — a failing fsync (EIO) too, which before was swallowed; nothing ever
+raises into the control loop — the flight goes on, the app
+tells the operator over the ground link and puts :attr:`FlightLog.failed` in the flight's
+result. A field that JSON cannot hold is written as its ``str()``; it never stops the log.
 """
 
 from __future__ import annotations
 
-import csv
 import json
 import math
 import os
+import queue
 import threading
 import time
-from collections import deque
 from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+from mcap.writer import CompressionType, Writer
 
-TICKS = "ticks.csv"
-EVENTS = "events.jsonl"
+from aaal_flight.log import schemas
+from aaal_flight.log.reader import read_events, read_ticks  # noqa: F401 - the log's API
+
+FLIGHT = "flight.mcap"
 META = "meta.json"
+TICK_TOPIC, EVENT_TOPIC, LOG_TOPIC = "/aaal/tick", "/aaal/events", "/aaal/log"
+FOLLOWER_TOPIC, CARRIER_TOPIC, TF_TOPIC = "/follower/pose", "/carrier/estimate", "/tf"
+CAMERA_TOPIC, CLOCK_TOPIC, MOCAP_PREFIX = "/camera/image", "/px4/clock", "/mocap/"
+
+_STOP = object()
+_WARN_KINDS = {"supervisor", "offboard_lost", "touchdown_timeout", "signal", "log_failed",
+               "shutdown_land"}
+_ERROR_KINDS = {"error", "crash", "kill", "land", "aborted_before_flight"}
 
 
 def new_flight_dir(root: str | Path, label: str = "flight") -> Path:
@@ -56,19 +82,25 @@ def new_flight_dir(root: str | Path, label: str = "flight") -> Path:
     raise RuntimeError(f"cannot create a flight directory under {root}")
 
 
-def _jsonable(v: Any) -> Any:
+def _jsonable(v: Any, nonfinite: Callable[[float], Any] = str) -> Any:
+    """JSON-safe: arrays as lists, NaN/inf through ``nonfinite`` (text in events, null in the
+    tick row so plotting tools parse it)."""
     if isinstance(v, np.ndarray):
-        return [_jsonable(x) for x in v.tolist()]
+        return [_jsonable(x, nonfinite) for x in v.tolist()]
     if isinstance(v, float | np.floating):
         f = float(v)
-        return f if math.isfinite(f) else str(f)
+        return f if math.isfinite(f) else nonfinite(f)
     if isinstance(v, np.integer | np.bool_):
         return v.item()
     if isinstance(v, Mapping):
-        return {str(k): _jsonable(x) for k, x in v.items()}
+        return {str(k): _jsonable(x, nonfinite) for k, x in v.items()}
     if isinstance(v, list | tuple):
-        return [_jsonable(x) for x in v]
+        return [_jsonable(x, nonfinite) for x in v]
     return v
+
+
+def _null(_: float) -> None:
+    return None
 
 
 def flatten(prefix: str, v: Any, out: dict[str, Any]) -> None:
@@ -81,186 +113,317 @@ def flatten(prefix: str, v: Any, out: dict[str, Any]) -> None:
         out[prefix] = v
 
 
-class FlightLog:
-    """Incremental writer of one flight directory. Never raises from :meth:`tick`/:meth:`event`.
+class _Counted:
+    """The log file with its position counted, not asked of the OS: mcap's writer asks
+    ``tell()`` per chunk, which a pipe (or a stream to another machine) cannot answer."""
 
-    :meth:`tick` and :meth:`event` only queue (a row is copied, an event line encoded, so later
-    changes to the caller's data do not leak in); one writer thread opens the files, writes
-    ``meta.json`` (fsynced, and the directory with it, so the files exist after a power cut),
-    writes the rows as they come and fsyncs every ``fsync_period_s``. A write or fsync that
-    fails (disk full, EIO) marks the log failed: :attr:`failed` says why, later rows are
-    counted in :attr:`lost_rows`. ``fsync`` is ``os.fsync`` (a test may pass one that fails, as
-    a dying SD card does).
-    """
+    def __init__(self, fh: Any) -> None:
+        self._fh = fh
+        self._n = 0
+
+    def write(self, data: bytes) -> int:
+        self._fh.write(data)
+        self._n += len(data)
+        return len(data)
+
+    def tell(self) -> int:
+        return self._n
+
+    def flush(self) -> None:
+        self._fh.flush()
+
+    def fileno(self) -> int:
+        return self._fh.fileno()
+
+    def close(self) -> None:
+        self._fh.close()
+
+
+class FlightLog:
+    """Incremental writer of one flight directory. Never raises from its recording methods;
+    the control loop only queues (:data:`queue_max` items at most, beyond: dropped, counted)."""
 
     def __init__(self, directory: str | Path, meta: Mapping[str, Any] | None = None,
-                 fsync_period_s: float = 1.0, clock: Callable[[], float] = time.monotonic,
-                 *, fsync: Callable[[int], None] = os.fsync, queue_len: int = 65536) -> None:
+                 fsync_period_s: float = 1.0, clock: Callable[[], float] = time.monotonic, *,
+                 flush_period_s: float = 0.05, chunk_size_bytes: int = 64 * 1024,
+                 camera_frame_every: int = 1, jpeg_quality: int = 90,
+                 queue_max: int = 20000, fsync: Callable[[int], None] = os.fsync) -> None:
         self.dir = Path(directory)
         self.dir.mkdir(parents=True, exist_ok=True)
         self._clock = clock
-        self._fsync = fsync
+        self._fsync = fsync  # os.fsync (a test may pass one that fails, as a dying SD card does)
         self.fsync_period_s = fsync_period_s
+        self.flush_period_s = flush_period_s
+        self._chunk_size = chunk_size_bytes
+        self.camera_frame_every = max(1, int(camera_frame_every))
+        self.jpeg_quality = int(jpeg_quality)
         self.failed: str | None = None  # why writing stopped, if it did
-        self.rows = 0
-        self.lost_rows = 0
+        self.rows = 0  # tick rows handed to the OS
+        self.lost_rows = 0  # tick rows that never reached the file
+        self.dropped: dict[str, int] = {}  # messages of other kinds lost, by kind
         self.fsyncs = 0
-        self._meta = json.dumps(_jsonable(dict(meta or {})), indent=1)
-        self._queue: deque[tuple[str, Any]] = deque()
-        self._queue_len = queue_len
-        self._busy = False  # the writer holds items taken from the queue
-        self._stop = False
-        self._cv = threading.Condition()
-        self._ticks: Any = None
-        self._events: Any = None
-        self._writer: csv.DictWriter | None = None
-        self._fields: list[str] = []
-        self._thread = threading.Thread(target=self._run, name="flight-log-writer",
-                                        daemon=True)
+        self._frames_seen = 0
+        self._last_clock: tuple[float, float, int] | None = None
+        self._pending_rows = 0  # tick rows in the chunk in progress
+        self._pending_msgs = 0  # messages of any kind in it
+        self.messages = 0  # messages handed to the OS
+        self._q: queue.Queue = queue.Queue(maxsize=queue_max)
+        self._first_row_keys: list[str] | None = None
+        self._channels: dict[str, int] = {}
+        self._schemas: dict[str, int] = {}
+        self._meta = _jsonable(dict(meta or {}))
+        self._writer: Writer | None = None
+        self._file = None
+        # the files are opened by the writer thread too: an open can block on a stalled card
+        self._thread = threading.Thread(target=self._run, name="flight-log-writer", daemon=True)
         self._thread.start()
 
-    @property
-    def ticks_path(self) -> Path:
-        return self.dir / TICKS
-
-    @property
-    def events_path(self) -> Path:
-        return self.dir / EVENTS
-
-    def tick(self, row: Mapping[str, Any]) -> None:
-        """One control tick; the first row fixes the columns (later extra keys are dropped)."""
-        self._put("tick", dict(row))
-
-    def event(self, kind: str, t_s: float, **fields: Any) -> None:
-        """One event line ``{"t_s", "kind", ...}``."""
-        if self.failed:
-            return
-        try:
-            line = json.dumps(_jsonable({"t_s": t_s, "kind": kind, **fields}), default=str)
-        except (TypeError, ValueError) as exc:  # e.g. a circular structure: say so, go on
-            line = json.dumps({"t_s": t_s, "kind": kind, "unencodable": str(exc)})
-        self._put("event", line)
-
-    def _put(self, kind: str, item: Any) -> None:
-        with self._cv:
-            if self.failed or len(self._queue) >= self._queue_len:
-                if kind == "tick":
-                    self.lost_rows += 1
-                return
-            self._queue.append((kind, item))
-            self._cv.notify()
-
-    def wait_written(self, timeout_s: float = 5.0) -> bool:
-        """Block until everything queued so far is written (True) or ``timeout_s`` passed."""
-        with self._cv:
-            return self._cv.wait_for(lambda: not (self._queue or self._busy) or
-                                     not self._thread.is_alive(), timeout_s)
-
-    # ----- the writer thread -------------------------------------------------------------
-    def _run(self) -> None:
-        try:
-            self._open()
-        except OSError as exc:
-            self._fail(exc)
-        next_sync = self._clock() + self.fsync_period_s
-        while True:
-            with self._cv:
-                self._busy = False
-                self._cv.notify_all()
-                self._cv.wait_for(lambda: self._queue or self._stop,
-                                  max(0.0, next_sync - self._clock()))
-                items = list(self._queue)
-                self._queue.clear()
-                self._busy = bool(items)
-                stop = self._stop
-            for kind, item in items:
-                self._write(kind, item)
-            if stop or self._clock() >= next_sync:
-                self._sync()
-                next_sync = self._clock() + self.fsync_period_s
-            if stop:
-                with self._cv:
-                    if self._queue:
-                        continue
-                break
-        self._close_files()
-        with self._cv:
-            self._busy = False
-            self._cv.notify_all()
-
     def _open(self) -> None:
-        meta = self.dir / META
-        with open(meta, "w") as fh:
-            fh.write(self._meta)
+        with (self.dir / META).open("w") as fh:
+            fh.write(json.dumps(self._meta, indent=1))
             fh.flush()
             self._fsync(fh.fileno())
-        self._ticks = open(self.dir / TICKS, "w", buffering=1, newline="")  # noqa: SIM115
-        self._events = open(self.dir / EVENTS, "w", buffering=1)  # noqa: SIM115
-        # The directory entry of each new file is only durable once the directory is synced.
+        self._file = _Counted(open(self.dir / FLIGHT, "wb"))  # noqa: SIM115 - closed by _finish
+        self._writer = Writer(self._file, chunk_size=self._chunk_size,
+                              compression=CompressionType.ZSTD)
+        self._writer.start(profile="", library="aaal")
+        self._writer.add_metadata("aaal", {"meta_json": json.dumps(self._meta, default=str)})
+        # the directory entries of the new files are only durable once the directory is synced
         fd = os.open(self.dir, os.O_RDONLY)
         try:
             self._fsync(fd)
         finally:
             os.close(fd)
 
-    def _write(self, kind: str, item: Any) -> None:
+    @property
+    def path(self) -> Path:
+        return self.dir / FLIGHT
+
+    # -- what the flight records (control loop / event loop: queue only) ------------------
+    def tick(self, row: Mapping[str, Any]) -> None:
+        """One control tick; the first row fixes the fields (later extra keys are dropped)."""
+        # a copy: a later change to the caller's dict must not leak into the log
+        self._put(("tick", float(row.get("t_s", self._clock())), dict(row)))
+
+    def event(self, kind: str, t_s: float, **fields: Any) -> None:
+        """One event ``{"t_s", "kind", ...}`` (also a ``foxglove.Log`` line)."""
+        try:  # encoded now, so later changes to the caller's data do not leak in
+            ev = json.loads(json.dumps(_jsonable({"t_s": t_s, "kind": kind, **fields}),
+                                       default=str))
+        except (TypeError, ValueError) as exc:  # e.g. a circular structure: say so, go on
+            ev = {"t_s": t_s, "kind": kind, "unencodable": str(exc)}
+        self._put(("event", t_s, ev))
+
+    def record(self, topic: str, t_s: float, payload: Mapping[str, Any],
+               schema: str = "aaal.Record") -> None:
+        """Any JSON record on ``topic`` (e.g. the replay's tick inputs)."""
+        self._put(("record", t_s, (topic, schema, _jsonable(payload, _null))))
+
+    def mocap_sample(self, msg: Any) -> None:
+        """One raw mocap sample (a :class:`mocap.streams.schema.PoseMessage`)."""
+        self._put(("mocap", msg.t_capture_s, msg))
+
+    def camera_frame(self, t_capture_s: float, seq: int, image: np.ndarray) -> None:
+        """One raw camera frame (encoded as JPEG in the writer thread)."""
+        self._frames_seen += 1
+        if (self._frames_seen - 1) % self.camera_frame_every == 0:
+            self._put(("frame", t_capture_s, (seq, image)))
+
+    def vehicle_clock(self, t_s: float, offset_s: float | None, resets: int = 0) -> None:
+        """PX4's boot-time offset (local − boot, s) at ``t_s``: written when it moves by 10 µs
+        or more, and once a second (call it every tick)."""
+        if offset_s is None:
+            return
+        last = self._last_clock
+        if last is None or abs(offset_s - last[1]) >= 1e-5 or t_s - last[0] >= 1.0 \
+                or resets != last[2]:
+            self._last_clock = (t_s, offset_s, resets)
+            self._put(("record", t_s, (CLOCK_TOPIC, "aaal.VehicleClock",
+                                       {"t_s": t_s, "offset_s": offset_s, "resets": resets})))
+
+    def _put(self, item: tuple) -> None:
         if self.failed:
-            if kind == "tick":
-                self._count_lost()
+            self._lose(item)
             return
         try:
-            if kind == "event":
-                self._events.write(item + "\n")
-                return
-            if self._writer is None:
-                self._fields = list(item)
-                self._writer = csv.DictWriter(self._ticks, fieldnames=self._fields,
-                                              extrasaction="ignore")
-                self._writer.writeheader()
-            self._writer.writerow(item)
-            self.rows += 1
-        except (OSError, ValueError) as exc:
-            self._fail(exc, lost=kind == "tick")
+            self._q.put_nowait(item)
+        except queue.Full:
+            self._lose(item)
 
-    def _sync(self) -> None:
-        if self.failed:
-            return
-        try:
-            for f in (self._ticks, self._events):
-                f.flush()
-                self._fsync(f.fileno())
-            self.fsyncs += 1
-        except (OSError, ValueError) as exc:
-            # Before, a failing fsync was swallowed: the log looked fine while nothing reached
-            # the disk. It is the disk failing: say so.
-            self._fail(exc, lost=False)
-
-    def _count_lost(self) -> None:
-        with self._cv:
+    def _lose(self, item: Any) -> None:
+        if isinstance(item, tuple) and item[0] == "tick":
             self.lost_rows += 1
+        elif isinstance(item, tuple):
+            self.dropped[item[0]] = self.dropped.get(item[0], 0) + 1
 
-    def _fail(self, exc: BaseException, *, lost: bool = True) -> None:
-        with self._cv:
-            if self.failed is None:
-                self.failed = f"{type(exc).__name__}: {exc}"
-            if lost:
-                self.lost_rows += 1
-
-    def _close_files(self) -> None:
-        for f in (self._ticks, self._events):
-            if f is None:
-                continue
+    # -- the writer thread ------------------------------------------------------------------
+    def _run(self) -> None:
+        try:
+            self._open()
+        except OSError as exc:
+            self._fail(exc)
+        t_flush = t_sync = time.monotonic()
+        while True:
             try:
-                f.close()
-            except OSError:
-                pass
+                item = self._q.get(timeout=self.flush_period_s)
+            except queue.Empty:
+                item = None
+            if item is _STOP:
+                self._q.task_done()
+                break
+            try:
+                if self.failed:
+                    if item is not None:
+                        self._lose(item)
+                    continue
+                if item is not None:
+                    self._write(item)
+                now = time.monotonic()
+                if now - t_flush >= self.flush_period_s:
+                    self._flush()
+                    t_flush = now
+                if now - t_sync >= self.fsync_period_s:
+                    # a failing fsync is the disk failing (before, it was swallowed): say so
+                    self._fsync(self._file.fileno())
+                    self.fsyncs += 1
+                    t_sync = now
+            except (OSError, ValueError) as exc:
+                self._fail(exc)
+            finally:
+                if item is not None:
+                    self._q.task_done()
+        self._finish()
+
+    def _flush(self) -> None:
+        self._writer.flush()  # closes the chunk in progress and hands it to the OS
+        self.rows += self._pending_rows
+        self.messages += self._pending_msgs
+        self._pending_rows = self._pending_msgs = 0
+
+    @property
+    def idle(self) -> bool:
+        """Everything recorded so far has been handed to the OS (or lost: see ``failed``)."""
+        return self.failed is not None or not self._thread.is_alive() or (
+            self._q.unfinished_tasks == 0 and self._pending_msgs == 0)
+
+    def wait_written(self, timeout_s: float = 5.0) -> bool:
+        """Block until everything recorded so far is handed to the OS, or lost because the
+        log failed (True), or ``timeout_s`` passed (False). For tests and the shutdown."""
+        deadline = time.monotonic() + timeout_s
+        while not self.idle:
+            if time.monotonic() > deadline:
+                return False
+            time.sleep(0.005)
+        return True
+
+    def _fail(self, exc: BaseException) -> None:
+        self.failed = f"{type(exc).__name__}: {exc}"
+        self.lost_rows += self._pending_rows
+        self._pending_rows = self._pending_msgs = 0
+
+    def _channel(self, topic: str, schema: str) -> int:
+        cid = self._channels.get(topic)
+        if cid is None:
+            sid = self._schemas.get(schema)
+            if sid is None:
+                sid = self._writer.register_schema(
+                    schema, "jsonschema", json.dumps(schemas.SCHEMAS[schema]).encode())
+                self._schemas[schema] = sid
+            cid = self._writer.register_channel(topic, "json", sid)
+            self._channels[topic] = cid
+        return cid
+
+    def _emit(self, topic: str, schema: str, t_s: float, payload: Any) -> None:
+        data = json.dumps(payload, default=str, allow_nan=False).encode()
+        ns = max(0, int(round(t_s * 1e9)))
+        self._writer.add_message(self._channel(topic, schema), log_time=ns, data=data,
+                                 publish_time=ns)
+        self._pending_msgs += 1
+
+    def _write(self, item: tuple) -> None:
+        kind, t_s, body = item
+        if kind == "tick":
+            self._write_tick(t_s, body)
+        elif kind == "event":
+            ev = _jsonable(body)
+            self._emit(EVENT_TOPIC, "aaal.Event", t_s, ev)
+            k = str(body.get("kind"))
+            level = (schemas.LOG_ERROR if k in _ERROR_KINDS else
+                     schemas.LOG_WARNING if k in _WARN_KINDS else schemas.LOG_INFO)
+            self._emit(LOG_TOPIC, "foxglove.Log", t_s,
+                       schemas.log_entry(t_s, k, str(body.get("text", k)), level))
+        elif kind == "record":
+            topic, schema, payload = body
+            self._emit(topic, schema, t_s, payload)
+        elif kind == "mocap":
+            m = body
+            self._emit(MOCAP_PREFIX + m.body, "aaal.MocapSample", t_s, _jsonable({
+                "body": m.body, "t_capture_s": m.t_capture_s, "t_receive_s": m.t_receive_s,
+                "p_enu_m": list(m.p_enu_m), "q_wxyz": list(m.q_wxyz),
+                "v_enu_m_s": None if m.v_enu_m_s is None else list(m.v_enu_m_s),
+                "quality": m.quality, "occluded": m.occluded, "seq": m.seq,
+                "publisher_id": m.publisher_id}, _null))
+        elif kind == "frame":
+            import cv2
+            seq, image = body
+            ok, jpeg = cv2.imencode(".jpg", image, [cv2.IMWRITE_JPEG_QUALITY, self.jpeg_quality])
+            if not ok:
+                self._lose(item)
+                return
+            msg = schemas.compressed_image(t_s, jpeg.tobytes())
+            msg["seq"] = int(seq)  # beyond the schema: the capture's own counter, for replay
+            self._emit(CAMERA_TOPIC, "foxglove.CompressedImage", t_s, msg)
+
+    def _write_tick(self, t_s: float, row: Mapping[str, Any]) -> None:
+        if self._first_row_keys is None:
+            self._first_row_keys = list(row)
+        clean = _jsonable({k: row.get(k) for k in self._first_row_keys}, _null)
+        self._emit(TICK_TOPIC, "aaal.Tick", t_s, clean)
+        self._pending_rows += 1
+        p_f = [row.get(f"p_f_{a}") for a in "xyz"]
+        q_f = [row.get(f"q_f_{a}") for a in "wxyz"]
+        if _finite(p_f) and _finite(q_f):
+            self._emit(FOLLOWER_TOPIC, "foxglove.PoseInFrame", t_s,
+                       schemas.pose_in_frame(t_s, p_f, q_f))
+            self._emit(TF_TOPIC, "foxglove.FrameTransform", t_s,
+                       schemas.frame_transform(t_s, "follower", p_f, q_f))
+        p_t = [row.get(f"p_t_{a}") for a in "xyz"]
+        if _finite(p_t):
+            self._emit(CARRIER_TOPIC, "foxglove.PoseInFrame", t_s,
+                       schemas.pose_in_frame(t_s, p_t, (1.0, 0.0, 0.0, 0.0)))
+            self._emit(TF_TOPIC, "foxglove.FrameTransform", t_s,
+                       schemas.frame_transform(t_s, "carrier_estimate", p_t, (1.0, 0, 0, 0)))
+
+    def _finish(self) -> None:
+        try:
+            if not self.failed and self._writer is not None:
+                self._writer.finish()  # the summary and footer: a complete, indexed file
+                self._file.flush()
+                self.rows += self._pending_rows
+                self.messages += self._pending_msgs
+                self._pending_rows = self._pending_msgs = 0
+                self._fsync(self._file.fileno())
+                self.fsyncs += 1
+        except (OSError, ValueError) as exc:
+            self._fail(exc)
+        try:
+            if self._file is not None:
+                self._file.close()
+        except OSError:
+            pass
 
     def close(self) -> None:
-        """Write what is queued, fsync, close (bounded: the writer gets 10 s)."""
-        with self._cv:
-            self._stop = True
-            self._cv.notify_all()
-        self._thread.join(timeout=10.0)
+        """Write what is queued, the MCAP summary and footer, fsync, close. Idempotent."""
+        if not self._thread.is_alive():
+            return
+        while True:
+            try:
+                self._q.put(_STOP, timeout=1.0)
+                break
+            except queue.Full:
+                if not self._thread.is_alive():
+                    return
+        self._thread.join(timeout=30.0)
 
     def __enter__(self) -> FlightLog:
         return self
@@ -269,38 +432,5 @@ class FlightLog:
         self.close()
 
 
-def read_ticks(directory: str | Path) -> dict[str, np.ndarray]:
-    """The numeric columns of ``ticks.csv`` as arrays (text columns as object arrays); a row
-    cut short by a crash at the very end is skipped."""
-    path = Path(directory) / TICKS
-    if not path.exists():
-        raise FileNotFoundError(f"{path}: no ticks.csv (is this a flight directory?)")
-    with path.open(newline="") as fh:
-        reader = csv.reader(fh)
-        try:
-            header = next(reader)
-        except StopIteration:
-            raise ValueError(f"{path}: empty log") from None
-        rows = [r for r in reader if len(r) == len(header)]
-    cols: dict[str, np.ndarray] = {}
-    for i, name in enumerate(header):
-        raw = [r[i] for r in rows]
-        try:
-            cols[name] = np.array([float(x) if x != "" else np.nan for x in raw])
-        except ValueError:
-            cols[name] = np.array(raw, dtype=object)
-    return cols
-
-
-def read_events(directory: str | Path) -> list[dict[str, Any]]:
-    """Events of a flight; a last line cut by a crash is skipped."""
-    out = []
-    path = Path(directory) / EVENTS
-    if not path.exists():
-        return out
-    for line in path.read_text().splitlines():
-        try:
-            out.append(json.loads(line))
-        except json.JSONDecodeError:
-            continue
-    return out
+def _finite(v: list) -> bool:
+    return all(isinstance(x, int | float) and math.isfinite(x) for x in v)

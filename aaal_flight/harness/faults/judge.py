@@ -3,9 +3,6 @@ vehicle's end state and the flight log's completeness."""
 
 from __future__ import annotations
 
-import contextlib
-import csv
-import json
 import math
 from pathlib import Path
 
@@ -17,7 +14,8 @@ from aaal_flight.harness.faults.relay import VehicleView
 
 def log_dir_of_row(row_dir: Path) -> str:
     """The row's flight log: the newest log directory the app wrote under ``row_dir``."""
-    dirs = sorted(p for p in row_dir.iterdir() if p.is_dir() and (p / "events.jsonl").exists())
+    from aaal_flight.log.reader import FLIGHT
+    dirs = sorted(p for p in row_dir.iterdir() if p.is_dir() and (p / FLIGHT).exists())
     return str(dirs[-1]) if dirs else ""
 
 
@@ -46,29 +44,28 @@ def _app_observations(events: list[dict]) -> list[tuple[float, str]]:
 
 
 def check_log(log_dir: str, killed: bool, t_kill_s: float | None = None) -> list[str]:
-    """Problems with a flight log: events/ticks unreadable, ticks not up to the end, no summary
-    (a SIGKILLed app: everything up to the kill, the last line possibly cut)."""
+    """Problems with a flight log: messages unreadable, ticks not up to the end, no summary, a
+    file cut short though the app ended by itself (a SIGKILLed app: everything up to the
+    kill, the last chunk possibly cut)."""
+    from aaal_flight.log.reader import FLIGHT, iter_messages
     problems: list[str] = []
     d = Path(log_dir)
-    if not log_dir or not (d / "events.jsonl").exists():
+    if not log_dir or not (d / FLIGHT).exists():
         return ["no flight log"]
-    lines = (d / "events.jsonl").read_text().splitlines()
-    events = []
-    for i, line in enumerate(lines):
-        try:
-            events.append(json.loads(line))
-        except json.JSONDecodeError:
-            if not (killed and i == len(lines) - 1):
-                problems.append(f"events.jsonl line {i + 1} unreadable")
+    events: list[dict] = []
     ticks: list[float] = []
-    with contextlib.suppress(FileNotFoundError), open(d / "ticks.csv", newline="") as f:
-        rows = list(csv.reader(f))
-        for i, r in enumerate(rows[1:]):
-            try:
-                ticks.append(float(r[0]))
-            except (ValueError, IndexError):
-                if not (killed and i == len(rows) - 2):
-                    problems.append(f"ticks.csv row {i + 2} unreadable")
+    stats: dict = {}
+    for i, m in enumerate(iter_messages(d, ["/aaal/events", "/aaal/tick"], stats)):
+        try:
+            obj = m.json()
+            if m.topic == "/aaal/tick":
+                ticks.append(float(obj["t_s"]))
+            else:
+                events.append(obj)
+        except (ValueError, KeyError, TypeError):
+            problems.append(f"{m.topic} message {i} unreadable")
+    if stats.get("cut") and not killed:
+        problems.append(f"{FLIGHT} cut short ({stats['cut']}) though the app was not killed")
     kinds = [e.get("kind") for e in events]
     if killed:
         if t_kill_s is not None and ticks and t_kill_s - ticks[-1] > 0.1:

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import asyncio
-import json
 import socket
 import time
 
@@ -12,6 +11,7 @@ from pymavlink.dialects.v20 import common as mavlink
 from aaal_flight.harness.faults.injectors import CarrierDrag
 from aaal_flight.harness.faults.judge import check_log
 from aaal_flight.harness.faults.relay import MavlinkRelay
+from aaal_flight.log.writer import FLIGHT, FlightLog
 from mocap.base.ports import free_udp_port
 
 LAND = (4 << 16) | (6 << 24)
@@ -93,12 +93,14 @@ def test_that_the_carrier_drag_moves_position_setpoints_after_activation():
 
 
 def _write_log(d, events, ticks, cut_last=False):
-    d.mkdir()
-    text = "".join(json.dumps(e) + "\n" for e in events)
-    if cut_last:
-        text = text[:-10]
-    (d / "events.jsonl").write_text(text)
-    (d / "ticks.csv").write_text("t_s,q\n" + "".join(f"{t},0\n" for t in ticks))
+    with FlightLog(d) as log:
+        for t in ticks:
+            log.tick({"t_s": t, "q": 0})
+        for e in events:
+            log.event(e["kind"], e["t_s"])
+    if cut_last:  # a kill: the footer never written
+        data = (d / FLIGHT).read_bytes()
+        (d / FLIGHT).write_bytes(data[:-10])
 
 
 def test_that_the_log_check_wants_a_summary_and_ticks_to_the_end(tmp_path):
@@ -118,3 +120,5 @@ def test_that_a_killed_app_log_may_lose_only_a_cut_last_line(tmp_path):
     assert check_log(str(tmp_path / "k"), killed=True, t_kill_s=2.0) == []
     assert any("before the kill" in p
                for p in check_log(str(tmp_path / "k"), killed=True, t_kill_s=3.0))
+    # the app that ended by itself closed its log: a cut file is a problem then
+    assert any("cut short" in p for p in check_log(str(tmp_path / "k"), killed=False))
