@@ -2,13 +2,40 @@
 MAVSDK + Zenoh. One landing per pose source (the issue's CI minimum)."""
 
 import json
+import re
 import subprocess
 import sys
+from pathlib import Path
 
 import pytest
 
 from aaal_flight.harness.dry_run import DryRunOptions, dry_run
+from aaal_flight.log.reader import iter_messages
 from aaal_flight.log.writer import read_events, read_ticks
+
+DOCS = Path(__file__).resolve().parents[3] / "docs" / "layouts"
+
+
+def _layout_fields() -> set[tuple[str, str]]:
+    """(topic, field) of every plotted path of the shipped Foxglove and PlotJuggler layouts."""
+    fox = json.loads((DOCS / "foxglove.json").read_text())
+    paths = [p["value"] for cfg in fox["configById"].values() for p in cfg.get("paths", [])]
+    out = {tuple(re.sub(r"\[\d+\]$", "", v).rsplit(".", 1)) for v in paths}
+    pj = (DOCS / "plotjuggler.xml").read_text()
+    for name in re.findall(r'curve [^>]*name="([^"]+)"', pj):
+        topic, field = re.sub(r"\[\d+\]$", "", name).rsplit("/", 1)
+        out.add((topic, field))
+    return out
+
+
+def _check_layouts_against(log_dir: str) -> None:
+    fields: dict[str, set[str]] = {}
+    for m in iter_messages(log_dir):
+        if m.topic not in fields:
+            fields[m.topic] = set(m.json())
+    for topic, field in _layout_fields():
+        assert topic in fields, f"layout topic {topic} not in the log"
+        assert field in fields[topic], f"layout field {topic}.{field} not in the log"
 
 
 @pytest.mark.slow
@@ -29,6 +56,9 @@ async def test_that_a_mocap_dry_run_lands_on_the_circling_carrier(tmp_path):
     # the carrier really was moving when the follower landed on it
     speed = (ticks["v_t_x"][-1] ** 2 + ticks["v_t_y"][-1] ** 2) ** 0.5
     assert speed > 0.4
+    # every mocap sample the app received is kept, and the layouts plot what the log has
+    assert sum(1 for _ in iter_messages(f.log_dir, ["/mocap/pad"])) > 5 * f.ticks // 10
+    _check_layouts_against(f.log_dir)
 
 
 @pytest.mark.slow
