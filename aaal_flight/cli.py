@@ -33,6 +33,7 @@ COMMANDS: dict[str, str] = {
     "mocap-status": "aaal_flight.commands.mocap_status",
     "pad": "aaal_flight.commands.pad",
     "preflight": "aaal_flight.commands.preflight",
+    "replay": "aaal_flight.commands.replay",
     "report": "aaal_flight.commands.report",
     "sim": "aaal_flight.commands.sim",
     "sweep": "aaal_flight.commands.sweep",

@@ -35,6 +35,12 @@ from aaal_flight.follower.bringup import Bringup
 from aaal_flight.follower.config import FlightConfig
 from aaal_flight.follower.records import FlightResult, telemetry_sample, tick_row
 from aaal_flight.follower.watchdog import LoopWatchdog
+from aaal_flight.log.replay import (
+    MEASUREMENT_TOPIC,
+    TICK_INPUT_TOPIC,
+    encode_measurement,
+    encode_tick,
+)
 from aaal_flight.log.writer import FlightLog, new_flight_dir
 from aaal_flight.loop.messages import LinkStatus, TickInput, TickOutput
 from aaal_flight.loop.tick import ClosedLoop, operator_of
@@ -204,7 +210,11 @@ class FlightApp:
         """Feed measurements to the estimator as they arrive (not only at control ticks)."""
         while True:
             for m in self.source.drain():
-                self.loop.measure(m, t_now_s=self.clock())
+                now = self.clock()
+                self.loop.measure(m, t_now_s=now)
+                if self.log is not None:  # what aaal replay feeds the loop, in this order
+                    self.log.record(MEASUREMENT_TOPIC, now, encode_measurement(m, now),
+                                    "aaal.Measurement")
             await asyncio.sleep(0.002)
 
     def _preflight(self) -> None:
@@ -347,6 +357,8 @@ class FlightApp:
                 self.result.reason = self.result.reason or "max flight time"
             inp = self._tick_input(t, commands)
             res = self.loop.step(inp)
+            if self.log is not None:
+                self.log.record(TICK_INPUT_TOPIC, t, encode_tick(inp, res), "aaal.TickInput")
             if res.supervisor is not None:
                 self._note_supervisor(res.supervisor)
             done = await self._act(res)

@@ -109,3 +109,29 @@ def write_report(log_dir: str | Path, out_dir: str | Path | None = None, *,
     ax.grid(True, alpha=0.3)
     save(fig, "supervisor.png")
     return paths
+
+
+def write_replay_figure(log_dir: str | Path, res, out_dir: str | Path | None = None) -> Path:
+    """``replay.png``: the logged setpoints against the replayed ones (tilt, thrust, and the
+    replayed logic state) — what another estimator or compensator would have commanded."""
+    plt = figures.pyplot()
+    out = Path(out_dir) if out_dir is not None else Path(log_dir) / "report"
+    out.mkdir(parents=True, exist_ok=True)
+    t = res.t_s - res.t_s[0]
+    label = ", ".join(res.overrides) or "replay (same configuration)"
+    fig, ax = plt.subplots(3, 1, figsize=(8, 6.5), sharex=True)
+    ax[0].plot(t, _tilt_deg(res.logged[:, :4]), label="flown", lw=0.9)
+    ax[0].plot(t, _tilt_deg(res.replayed[:, :4]), "--", label=label, lw=0.9)
+    ax[0].set_ylabel("tilt sent [deg]")
+    ax[0].legend(loc="upper right", fontsize=8)
+    ax[1].plot(t, res.logged[:, 4], label="flown", lw=0.9)
+    ax[1].plot(t, res.replayed[:, 4], "--", label=label, lw=0.9)
+    ax[1].set_ylabel("thrust sent [norm]")
+    ax[2].step(t, res.q_logic, where="post", label=label)
+    ax[2].set_ylabel("q (replayed)")
+    ax[2].set_xlabel("t [s]")
+    for a in ax:
+        a.grid(True, alpha=0.3)
+    ax[0].set_title(f"{Path(log_dir).name}: flown vs replayed "
+                    f"(max |Δ| {res.max_setpoint_diff:.3g})")
+    return figures.save(fig, out / "replay.png")

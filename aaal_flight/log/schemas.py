@@ -51,6 +51,9 @@ SCHEMAS: dict[str, dict[str, Any]] = {
     "aaal.MocapSample": {"title": "aaal.MocapSample", "type": "object"},
     "aaal.VehicleClock": {"title": "aaal.VehicleClock", "type": "object"},
     "aaal.Record": {"title": "aaal.Record", "type": "object"},
+    # what aaal replay feeds the closed loop (aaal_flight/log/replay.py)
+    "aaal.TickInput": {"title": "aaal.TickInput", "type": "object"},
+    "aaal.Measurement": {"title": "aaal.Measurement", "type": "object"},
 }
 
 # foxglove.Log levels

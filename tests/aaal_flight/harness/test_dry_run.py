@@ -11,6 +11,7 @@ import pytest
 
 from aaal_flight.harness.dry_run import DryRunOptions, dry_run
 from aaal_flight.log.reader import iter_messages
+from aaal_flight.log.replay import replay
 from aaal_flight.log.writer import read_events, read_ticks
 
 DOCS = Path(__file__).resolve().parents[3] / "docs" / "layouts"
@@ -59,6 +60,12 @@ async def test_that_a_mocap_dry_run_lands_on_the_circling_carrier(tmp_path):
     # every mocap sample the app received is kept, and the layouts plot what the log has
     assert sum(1 for _ in iter_messages(f.log_dir, ["/mocap/pad"])) > 5 * f.ticks // 10
     _check_layouts_against(f.log_dir)
+    # the logged inputs through the same tick again: the setpoints to the last bit
+    same = replay(f.log_dir)
+    assert same.ticks == f.ticks and same.measurements > 0
+    assert same.max_setpoint_diff <= 1e-9 and same.setpoints_missing == 0
+    other = replay(f.log_dir, ["controller.estimator.kind=aise"])
+    assert other.ticks == f.ticks and other.max_setpoint_diff > 1e-4
 
 
 @pytest.mark.slow

@@ -1,0 +1,178 @@
+"""``aaal replay``: a logged flight fed through the same closed-loop tick, offline.
+
+The flight app calls :class:`~aaal_flight.loop.tick.ClosedLoop` in two ways: ``measure`` as each
+carrier measurement arrives (between ticks) and ``step`` once per control tick. Both calls are
+logged with everything they were given — ``/aaal/measurement`` (the measurement and the time it
+was handed over) and ``/aaal/tick_input`` (the whole :class:`~aaal_flight.loop.messages.TickInput`
+and the setpoint the tick returned) — in the order they were made: the log's writer keeps one
+queue, so file order is call order. Replaying them in that order into a fresh ``ClosedLoop``
+built from the flight's own configuration (``meta.json``) reproduces every setpoint to the last
+bit (floats travel as JSON's shortest round-trip repr; NaN/inf as text). With ``--set`` the
+loop is built from a changed configuration — another estimator or compensator — and shows what
+it would have commanded on the same inputs. The follower's logged path is what it flew: the
+replay is open loop (the vehicle did not fly the new commands).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from aaal_flight.core.types import FollowerState, TargetMeasurement
+from aaal_flight.loop.messages import LinkStatus, SourceStatus, TickInput, TickOutput
+
+MEASUREMENT_TOPIC = "/aaal/measurement"
+TICK_INPUT_TOPIC = "/aaal/tick_input"
+
+
+def _f(x: float | None) -> float | str | None:
+    """A float exactly as JSON can carry it (non-finite as text)."""
+    if x is None:
+        return None
+    x = float(x)
+    return x if math.isfinite(x) else str(x)
+
+
+def _uf(x: Any) -> float | None:
+    return None if x is None else float(x)
+
+
+def _vec(v: Any) -> list | None:
+    return None if v is None else [_f(x) for x in np.asarray(v, dtype=float).tolist()]
+
+
+def _uvec(v: Any) -> np.ndarray | None:
+    return None if v is None else np.array([float(x) for x in v])
+
+
+def encode_measurement(meas: TargetMeasurement, t_now_s: float | None) -> dict[str, Any]:
+    return {"t_now_s": _f(t_now_s), "t_meas_s": _f(meas.t_meas_s),
+            "p_enu_m": _vec(meas.p_enu_m), "v_enu_m_s": _vec(meas.v_enu_m_s)}
+
+
+def decode_measurement(d: dict[str, Any]) -> tuple[TargetMeasurement, float | None]:
+    return (TargetMeasurement(t_meas_s=float(d["t_meas_s"]), p_enu_m=_uvec(d["p_enu_m"]),
+                              v_enu_m_s=_uvec(d.get("v_enu_m_s"))), _uf(d.get("t_now_s")))
+
+
+def encode_tick(inp: TickInput, res: TickOutput) -> dict[str, Any]:
+    """The tick's input and the setpoint it returned (``None``: LAND/KILL, nothing sent)."""
+    f, s, lk = inp.follower, inp.source, inp.link
+    sp = res.setpoint
+    return {
+        "t_s": _f(inp.t_s),
+        "follower": {"t_s": _f(f.t_s), "p_enu_m": _vec(f.p_enu_m),
+                     "v_enu_m_s": _vec(f.v_enu_m_s), "q_wxyz": _vec(f.q_wxyz)},
+        "source": {"t_pose_s": _f(s.t_pose_s), "t_camera_s": _f(s.t_camera_s),
+                   "t_marker_s": _f(s.t_marker_s)},
+        "link": {"t_telemetry_s": _f(lk.t_telemetry_s), "armed": bool(lk.armed),
+                 "connected": bool(lk.connected), "ground_link_ok": bool(lk.ground_link_ok),
+                 "battery_frac": _f(lk.battery_frac)},
+        "measurements": [encode_measurement(m, None) for m in inp.measurements],
+        "operator_commands": list(inp.operator_commands),
+        "approach_allowed": bool(inp.approach_allowed),
+        "t_landing_start_s": _f(inp.t_landing_start_s), "signal_abort": bool(inp.signal_abort),
+        "setpoint": None if sp is None else {"t_s": _f(sp.t_s), "q_wxyz": _vec(sp.q_wxyz),
+                                             "thrust_norm": _f(sp.thrust_norm)},
+        "action": res.action.name,
+    }
+
+
+def decode_tick(d: dict[str, Any]) -> TickInput:
+    f, s, lk = d["follower"], d["source"], d["link"]
+    return TickInput(
+        t_s=float(d["t_s"]),
+        follower=FollowerState(float(f["t_s"]), _uvec(f["p_enu_m"]), _uvec(f["v_enu_m_s"]),
+                               _uvec(f["q_wxyz"])),
+        source=SourceStatus(t_pose_s=_uf(s["t_pose_s"]), t_camera_s=_uf(s["t_camera_s"]),
+                            t_marker_s=_uf(s["t_marker_s"])),
+        link=LinkStatus(t_telemetry_s=_uf(lk["t_telemetry_s"]), armed=lk["armed"],
+                        connected=lk["connected"], ground_link_ok=lk["ground_link_ok"],
+                        battery_frac=float(lk["battery_frac"])),
+        measurements=tuple(decode_measurement(m)[0] for m in d["measurements"]),
+        operator_commands=tuple(d["operator_commands"]),
+        approach_allowed=d["approach_allowed"], t_landing_start_s=_uf(d["t_landing_start_s"]),
+        signal_abort=d["signal_abort"])
+
+
+def _setpoint_vec(sp: dict[str, Any] | None) -> np.ndarray:
+    """q (4) and thrust as one vector; no setpoint (LAND/KILL) as NaNs."""
+    if sp is None:
+        return np.full(5, np.nan)
+    return np.array([float(x) for x in sp["q_wxyz"]] + [float(sp["thrust_norm"])])
+
+
+@dataclass
+class ReplayResult:
+    ticks: int = 0
+    measurements: int = 0
+    overrides: list[str] = field(default_factory=list)
+    max_setpoint_diff: float = 0.0  # largest |replayed − logged| over q and thrust
+    setpoints_missing: int = 0  # ticks where one side sent a setpoint and the other did not
+    t_s: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    logged: np.ndarray = field(default_factory=lambda: np.zeros((0, 5)))  # q_wxyz, thrust
+    replayed: np.ndarray = field(default_factory=lambda: np.zeros((0, 5)))
+    q_logic: np.ndarray = field(default_factory=lambda: np.zeros(0))  # replayed logic state
+
+    def as_dict(self) -> dict[str, Any]:
+        return {"ticks": self.ticks, "measurements": self.measurements,
+                "overrides": self.overrides, "max_setpoint_diff": self.max_setpoint_diff,
+                "setpoints_missing": self.setpoints_missing}
+
+
+def build_loop(meta: dict[str, Any], overrides: list[str], source: str):
+    """The flight's ``ClosedLoop`` from its logged configuration, with ``--set`` overrides."""
+    from aaal_flight.core.controller import Controller
+    from aaal_flight.follower.config import FlightConfig
+    from aaal_flight.loop.tick import ClosedLoop
+    from mocap.base.tomlconf import apply_overrides, build
+    from safety.supervisor import Supervisor
+    cfg = build(FlightConfig, apply_overrides(meta.get("config", {}), overrides), source=source)
+    return ClosedLoop(Controller(cfg.controller), Supervisor(cfg.safety),
+                      touchdown_thrust_frac=cfg.landing.touchdown_thrust_frac)
+
+
+def replay(log: str | Path, overrides: list[str] | None = None,
+           progress: bool = False) -> ReplayResult:
+    """Replay the flight in ``log`` (a directory) through a fresh closed loop."""
+    from tqdm import tqdm
+
+    from aaal_flight.log.reader import iter_messages, read_meta
+    overrides = list(overrides or [])
+    meta = read_meta(log)
+    if "config" not in meta:
+        raise ValueError(f"{log}: no flight configuration in meta.json (not a flight log?)")
+    loop = build_loop(meta, overrides, f"{Path(log) / 'meta.json'} + --set")
+    res = ReplayResult(overrides=overrides)
+    t, logged, replayed, q = [], [], [], []
+    msgs = iter_messages(log, [MEASUREMENT_TOPIC, TICK_INPUT_TOPIC])
+    for m in tqdm(msgs, desc="replay", unit="msg", disable=not progress, leave=False):
+        d = m.json()
+        if m.topic == MEASUREMENT_TOPIC:
+            meas, t_now = decode_measurement(d)
+            loop.measure(meas, t_now_s=t_now)
+            res.measurements += 1
+            continue
+        out = loop.step(decode_tick(d))
+        sp = out.setpoint
+        mine = _setpoint_vec(None if sp is None else
+                             {"q_wxyz": sp.q_wxyz, "thrust_norm": sp.thrust_norm})
+        theirs = _setpoint_vec(d.get("setpoint"))
+        t.append(float(d["t_s"]))
+        logged.append(theirs)
+        replayed.append(mine)
+        q.append(out.record.q)
+        res.ticks += 1
+    if not t:
+        raise ValueError(f"{log}: no {TICK_INPUT_TOPIC} messages (a log from before replay?)")
+    res.t_s, res.logged, res.replayed = np.array(t), np.array(logged), np.array(replayed)
+    res.q_logic = np.array(q, dtype=float)
+    both = ~np.isnan(res.logged[:, 0]) & ~np.isnan(res.replayed[:, 0])
+    res.setpoints_missing = int(np.sum(np.isnan(res.logged[:, 0]) != np.isnan(res.replayed[:, 0])))
+    if both.any():
+        res.max_setpoint_diff = float(np.max(np.abs(res.replayed[both] - res.logged[both])))
+    return res
