@@ -59,6 +59,9 @@ class NatNetConfig:
     multicast_group: str = "239.255.42.99"  # "" for a unicast stream
     # the stream's NatNet version: a passive listener cannot ask Motive for it ("" refuses one)
     natnet_version: str = "4.1"
+    # Passive only: take datagrams from this address alone (Motive's); "" takes any. With a
+    # server address, only the server's datagrams are ever taken.
+    source_address: str = ""
     up_axis: Literal["y", "z"] = "y"
     # NatNet streaming id → body name; overrides the names of the model definitions.
     rigid_bodies: tuple[tuple[int, str], ...] = ()

@@ -59,6 +59,8 @@ class NatNetBridge:
         self.server = None
         if cfg.server_address:
             self.server = (socket.gethostbyname(cfg.server_address), cfg.command_port)
+        self._source = self.server[0] if self.server else (
+            socket.gethostbyname(cfg.source_address) if cfg.source_address else None)
         self.published = 0
         self.last_datagram_s = clock()
 
@@ -80,7 +82,7 @@ class NatNetBridge:
                 continue
             t_rx = self.clock()
             self.last_datagram_s = t_rx
-            if self.server is not None and src[0] != self.server[0]:
+            if self._source is not None and src[0] != self._source:
                 self.book.count("foreign_source")
                 continue
             offset = self._offset()

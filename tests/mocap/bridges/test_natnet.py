@@ -286,3 +286,22 @@ def test_that_the_bridge_turns_any_attitude_as_yup_quat_to_enu_flu(q) -> None:
     ref = yup_quat_to_enu_flu(tuple(np.float32(c) / n for c in q))
     assert np.allclose(m.q_wxyz, ref, atol=1e-6) or np.allclose(m.q_wxyz, -np.array(ref),
                                                                  atol=1e-6)
+
+
+def test_that_datagrams_from_another_address_are_refused() -> None:
+    from mocap.base.ports import free_udp_port
+    from mocap.bridges.natnet_io import NatNetBridge
+
+    port = free_udp_port()
+    cfg = NatNetConfig(natnet_version="4.1", multicast_group="", bind_address="127.0.0.1",
+                       data_port=port, source_address="127.0.0.2")
+    book, out = StatusBook("natnet", "natnet"), []
+    bridge = NatNetBridge(cfg, lambda m: out.append(m) or m, book)
+    tx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    try:
+        tx.sendto(_frame(ids=(1,)), ("127.0.0.1", port))   # from 127.0.0.1: not Motive
+        assert wait_until(lambda: bridge.step(0.05) or book.counters().get("foreign_source"))
+        assert out == []
+    finally:
+        tx.close()
+        bridge.close()
