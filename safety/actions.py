@@ -42,6 +42,8 @@ class Reason(enum.Enum):
     TELEMETRY_LOST = "vehicle telemetry lost"
     LINK_LOST = "MAVLink link to the vehicle lost"
     GROUND_LINK_LOST = "ground link lost"
+    GROUND_LINK_LOST_LONG = "ground link lost for too long: land"
+    POSE_SUSPECT = "pose stream interfered with (second publisher, copied id or jumps): hold"
     COMMAND_STALE = "controller command is late"
     LOOP_FROZEN = "control loop frozen: no fresh command"
     LOOP_LATE = "control loop keeps missing its deadline"

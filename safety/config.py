@@ -114,6 +114,9 @@ class WatchdogConfig:
     deadline_s: float = field(default=0.03, metadata=_pos(10.0))
     deadline_misses: int = field(default=5, metadata=_b(1, 10_000))
     future_tolerance_s: float = field(default=0.05, metadata=_b(0.0, 10.0))
+    # ground link lost this long: LAND (GROUND_LINK_LOST_LONG). Longer than a landing takes
+    # (10-20 s in the dry run), so a broker blip never aborts one under way.
+    ground_link_land_s: float = field(default=30.0, metadata=_b(1.0, 3600.0))
 
     def __post_init__(self) -> None:
         p = []

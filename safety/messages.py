@@ -42,6 +42,9 @@ class SupervisorInput:
     t_landing_start_s: float | None = None  # when the landing sequence began
     estimator_converged: bool = True
     battery_frac: float = math.nan  # remaining, 0..1; NaN: unknown
+    # why the pose stream looks interfered with (mocap.streams.tracker.PoseTracker.suspect:
+    # a second publisher, a copied id, jumps), or None
+    pose_suspect: str | None = None
     # operator (an event of this tick) and process signals (SIGINT/SIGTERM seen)
     operator: Operator = Operator.NONE
     signal_abort: bool = False

@@ -45,6 +45,13 @@ def rules(cfg: SafetyConfig) -> dict[Reason, Rule]:
         Reason.TELEMETRY_LOST: latched,
         Reason.LINK_LOST: latched,
         Reason.GROUND_LINK_LOST: recoverable(Action.WARN),
+        # An operator who cannot see or stop the flight for this long: land (PX4 does the same
+        # for its own data link after COM_DL_LOSS_T, 10 s by default).
+        Reason.GROUND_LINK_LOST_LONG: Rule(Action.LAND, Clear.ON_DISARM,
+                                           activate_after_s=cfg.watchdog.ground_link_land_s),
+        # Someone else may be steering the carrier's pose: stop following it (not before q = 2
+        # is committed, like the pose watchdogs).
+        Reason.POSE_SUSPECT: recoverable(Action.HOLD),
         Reason.COMMAND_STALE: recoverable(Action.HOLD),
         Reason.LOOP_FROZEN: latched,
         Reason.LOOP_LATE: recoverable(Action.WARN),

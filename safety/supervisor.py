@@ -193,6 +193,8 @@ class Supervisor:
         if not touchdown:
             conds.update(_ladder(age_pose, wd.pose_coast_s, Reason.POSE_COAST,
                                  wd.pose_abort_s, Reason.POSE_LOST))
+            if inp.pose_suspect is not None:
+                conds.add(Reason.POSE_SUSPECT)
             if wd.camera_required:
                 conds.update(_ladder(age_cam, wd.camera_coast_s, Reason.CAMERA_COAST,
                                      wd.camera_abort_s, Reason.CAMERA_LOST))
@@ -205,7 +207,7 @@ class Supervisor:
         if not inp.link_ok:
             conds.add(Reason.LINK_LOST)
         if not inp.ground_link_ok:
-            conds.add(Reason.GROUND_LINK_LOST)
+            conds.update((Reason.GROUND_LINK_LOST, Reason.GROUND_LINK_LOST_LONG))
         age_cmd = self._age(t, inp.cmd_t_s)
         conds.update(_ladder(age_cmd, wd.command_stale_s, Reason.COMMAND_STALE,
                              wd.command_frozen_s, Reason.LOOP_FROZEN))

@@ -77,6 +77,9 @@ class MocapStatus(SourceStatus):
     mocap_suspect: str | None = None
     mocap_future: int = 0  # carrier samples stamped too far in the future
 
+    def suspect(self) -> str | None:
+        return self.mocap_suspect
+
 
 @dataclass(frozen=True)
 class CameraStatus(SourceStatus):

@@ -287,7 +287,7 @@ class FlightApp:
             for c in self._take_commands():
                 self._event("operator", text=f"operator: {c} (before the landing started)")
                 start = start or c == "start_landing"
-                op = max(op, operator_of([c]))
+                op = max(op, operator_of([c], in_air=self.link.telemetry.in_air))
             if op is Operator.KILL:
                 await self._terminal("kill")
                 raise FlightAborted("operator kill before the landing started")
@@ -324,7 +324,7 @@ class FlightApp:
             link=LinkStatus(t_telemetry_s=tel.t_position_s, armed=tel.armed,
                             connected=tel.connected,
                             ground_link_ok=True if self.ground is None else self.ground.connected,
-                            battery_frac=tel.battery_frac),
+                            battery_frac=tel.battery_frac, in_air=tel.in_air),
             operator_commands=commands,
             approach_allowed=self._approach_gate is None or self._approach_gate(),
             t_landing_start_s=self._t_landing_start, signal_abort=self._signal_abort)

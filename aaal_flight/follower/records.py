@@ -56,7 +56,8 @@ def tick_row(inp: TickInput, res: TickOutput, tel: Telemetry) -> dict[str, Any]:
         "tilt_deg": math.degrees(tilt_rad(f.q_wxyz)), "action": res.action.name,
         "source": out.source if out is not None else "controller",
         "triggers": "|".join(r.name for r in out.triggers) if out is not None else "",
-        "t_pose_s": inp.source.t_pose_s, "t_telemetry_s": tel.t_position_s,
+        "t_pose_s": inp.source.t_pose_s, "pose_suspect": inp.source.suspect() or "",
+        "t_telemetry_s": tel.t_position_s,
         "flight_mode": tel.flight_mode, "armed": int(tel.armed),
     })
     return row

@@ -31,6 +31,10 @@ class SourceStatus:
     t_camera_s: float | None = None  # newest camera frame (camera sources only)
     t_marker_s: float | None = None  # newest frame in which the marker was found
 
+    def suspect(self) -> str | None:
+        """Why the pose stream looks interfered with, or None (sources that can tell say)."""
+        return None
+
     def counters(self) -> dict[str, int]:
         """The source's counters by name (its integer and flag fields), for the summary."""
         values = {f.name: getattr(self, f.name) for f in dataclasses.fields(self)}
@@ -47,6 +51,7 @@ class LinkStatus:
     connected: bool = True  # MAVLink heartbeat / connection to the vehicle
     ground_link_ok: bool = True
     battery_frac: float = math.nan  # remaining, 0..1; NaN: unknown
+    in_air: bool = True  # PX4's landed detector; an operator disarm lands while in the air
 
 
 @dataclass(frozen=True)

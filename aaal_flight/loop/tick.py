@@ -25,22 +25,31 @@ from safety.supervisor import Supervisor
 TOUCHDOWN_THRUST_FRAC = 0.6
 
 # What each operator command (ground link or terminal) asks of the supervisor. Several in one
-# tick: the most severe wins (``Operator`` is ordered by severity).
+# tick: the most severe wins (``Operator`` is ordered by severity). ``disarm`` is the one that
+# depends on the vehicle (:func:`operator_of`); this is its meaning in the air.
 OPERATOR_COMMANDS: dict[str, Operator] = {
     "hold": Operator.HOLD,
     "resume": Operator.RESUME,
     "start_landing": Operator.RESUME,
     "abort": Operator.LAND,
     "land": Operator.LAND,
-    "disarm": Operator.KILL,
+    "disarm": Operator.LAND,
     "kill": Operator.KILL,
 }
 
 
-def operator_of(commands: tuple[str, ...] | list[str]) -> Operator:
-    """The most severe of the operator's commands (unknown names ask nothing)."""
-    return max((OPERATOR_COMMANDS.get(c, Operator.NONE) for c in commands),
-               default=Operator.NONE)
+def operator_of(commands: tuple[str, ...] | list[str], *, in_air: bool = True) -> Operator:
+    """The most severe of the operator's commands (unknown names ask nothing).
+
+    ``disarm`` disarms on the ground (KILL, which on the ground is a disarm); in the air it
+    lands. It used to be a KILL always: one message, with no confirmation token, cut the motors
+    in the air. Only ``kill`` (two steps on the ground link) does that. Unknown ``in_air``
+    counts as in the air."""
+    def meaning(c: str) -> Operator:
+        if c == "disarm" and not in_air:
+            return Operator.KILL
+        return OPERATOR_COMMANDS.get(c, Operator.NONE)
+    return max((meaning(c) for c in commands), default=Operator.NONE)
 
 
 class ClosedLoop:
@@ -90,7 +99,7 @@ class ClosedLoop:
             cmd = dataclasses.replace(
                 cmd, q_wxyz=quat_from_yaw(yaw_of(inp.follower.q_wxyz)),
                 thrust_norm=ctl.cfg.vehicle.hover_thrust_norm * self.touchdown_thrust_frac)
-        op = operator_of(inp.operator_commands)
+        op = operator_of(inp.operator_commands, in_air=inp.link.in_air)
         converged = self.estimator_converged()
         if self._t_engaged is None and self.supervisor is not None \
                 and (inp.t_landing_start_s is not None or converged):
@@ -109,7 +118,8 @@ class ClosedLoop:
             logic_q=rec.q,
             t_landing_start_s=(inp.t_landing_start_s if inp.t_landing_start_s is not None
                                else self._t_engaged),
-            estimator_converged=converged, battery_frac=link.battery_frac, operator=op,
+            estimator_converged=converged, battery_frac=link.battery_frac,
+            pose_suspect=inp.source.suspect(), operator=op,
             signal_abort=inp.signal_abort))
         setpoint = None
         if out.action < Action.LAND:

@@ -293,3 +293,28 @@ def test_that_config_changes_move_the_thresholds(clock):
     run(sup, clock, 0.1)
     t_last = clock.t
     assert run(sup, clock, 1.0, t_pose_s=t_last).action is Action.LIMIT
+
+
+def test_that_a_ground_link_lost_for_too_long_lands(sup, clock):
+    # Before, GROUND_LINK_LOST was a WARN with no time limit: an operator who could not see or
+    # stop the flight for minutes was never acted on.
+    out = run(sup, clock, 29.0, ground_link_ok=False)
+    assert out.action is Action.WARN and Reason.GROUND_LINK_LOST_LONG not in out.triggers
+    out = run(sup, clock, 1.1, ground_link_ok=False)
+    assert out.action is Action.LAND and Reason.GROUND_LINK_LOST_LONG in out.triggers
+    assert run(sup, clock, 2.0).action is Action.LAND  # latched until disarm
+
+
+def test_that_a_short_ground_link_blip_does_not_accumulate(sup, clock):
+    for _ in range(3):
+        run(sup, clock, 20.0, ground_link_ok=False)
+        run(sup, clock, 1.0)
+    assert run(sup, clock, 0.1).action is Action.NONE
+
+
+def test_that_a_suspect_pose_stream_holds_before_touchdown_only(sup, clock):
+    out = run(sup, clock, 0.1, pose_suspect="out_of_order")
+    assert out.action is Action.HOLD and Reason.POSE_SUSPECT in out.triggers
+    assert run(sup, clock, 1.0).action is Action.NONE  # clears after clear_hold_s of calm
+    other = Supervisor(SafetyConfig())
+    assert run(other, clock, 0.1, pose_suspect="jump", logic_q=2).action is not Action.HOLD

@@ -25,6 +25,14 @@ def test_that_the_most_severe_operator_command_of_a_tick_wins():
                                       "disarm", "kill"}
 
 
+def test_that_disarm_lands_in_the_air_and_disarms_on_the_ground():
+    # Before, disarm was a KILL everywhere: one message with no token cut the motors in the air.
+    assert operator_of(["disarm"]) is Operator.LAND
+    assert operator_of(["disarm"], in_air=True) is Operator.LAND
+    assert operator_of(["disarm"], in_air=False) is Operator.KILL
+    assert operator_of(["kill"], in_air=True) is Operator.KILL
+
+
 def tick_at(t: float, meas: bool, **kw) -> TickInput:
     f = FollowerState(t, np.array([0.0, 0.0, 1.0]), np.zeros(3), Q_LEVEL)
     m = (TargetMeasurement(t, np.zeros(3)),) if meas else ()
@@ -62,6 +70,29 @@ def test_that_a_landing_start_engages_the_supervisor_at_once():
 def test_that_a_land_or_kill_withholds_the_setpoint():
     loop = kf_loop()
     out = loop.step(tick_at(0.0, meas=True, t_landing_start_s=0.0,
-                            operator_commands=("disarm",)))
+                            operator_commands=("kill",)))
     assert out.operator is Operator.KILL and out.action is Action.KILL
     assert out.setpoint is None
+
+
+def test_that_a_disarm_in_the_air_lands_through_the_tick():
+    loop = kf_loop()
+    out = loop.step(tick_at(0.0, meas=True, t_landing_start_s=0.0,
+                            operator_commands=("disarm",)))
+    assert out.operator is Operator.LAND and out.action is Action.LAND
+
+
+def test_that_a_suspect_mocap_stream_reaches_the_supervisor_and_holds():
+    from aaal_flight.edges.pose_sources import MocapStatus
+    loop = kf_loop()
+    t = 0.0
+    for _ in range(60):  # converge on clean data
+        t += 0.02
+        loop.step(tick_at(t, meas=True, t_landing_start_s=0.0))
+    f = FollowerState(t, np.array([0.0, 0.0, 1.0]), np.zeros(3), Q_LEVEL)
+    out = loop.step(TickInput(t_s=t + 0.02, follower=f,
+                              source=MocapStatus(t_pose_s=t, mocap_suspect="out_of_order"),
+                              link=LinkStatus(t_telemetry_s=t + 0.02),
+                              measurements=(TargetMeasurement(t, np.zeros(3)),),
+                              t_landing_start_s=0.0))
+    assert Reason.POSE_SUSPECT in out.supervisor.triggers and out.action is Action.HOLD
