@@ -9,7 +9,8 @@ One command a team runs before every flight (``aaal dry-run``):
 2. start one ``aaal ev-bridge`` per vehicle (its own process): it owns the vehicle's MAVLink
    link, feeds PX4 the mocap pose as external vision, sets the origin, and forwards the link to
    the app (follower) and to the carrier flight;
-3. run the flight app (``FlightApp``) against it: connect through the bridge, check that EV
+3. run ``aaal preflight``'s checklist against the follower (nothing armed; any FAIL ends the
+   dry run), then the flight app (``FlightApp``): connect through the bridge, check that EV
    flows and PX4's position agrees with the mocap, origin and home, arm, take off;
 4. once the follower is up, fly the carrier through MAVLink with ``aaal carrier``'s flight
    (``fly_carrier``): take off, move under the follower, wait;
@@ -28,6 +29,7 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import dataclasses
 import json
 import math
 import os
@@ -81,11 +83,13 @@ class DryRunResult:
     flight: FlightResult
     carrier: dict = field(default_factory=dict)
     stub: dict = field(default_factory=dict)
+    preflight: list = field(default_factory=list)  # aaal preflight's checks, before arming
 
     def as_dict(self) -> dict:
         d = self.flight.as_dict()
         d["carrier"] = self.carrier
         d["stub"] = self.stub
+        d["preflight"] = self.preflight
         return d
 
 
@@ -317,10 +321,19 @@ async def dry_run(opts: DryRunOptions, progress: Callable[[str], None] = lambda 
                     approach_gate=approach_gate if opts.source == "camera" else None)
     launcher: asyncio.Task | None = None
     carrier_out: dict = {}
+    preflight: list = []
     try:
         await stub.start()
         for b in bridges:
             await b.start()
+        # the arena's checklist (aaal preflight) on the follower, before anything arms
+        from aaal_flight.follower.preflight_checks import run_checks
+        checks = await run_checks(cfg)
+        preflight = [dataclasses.asdict(c) for c in checks]
+        failed = [c.line() for c in checks if not c.ok]
+        progress(f"preflight: {len(checks) - len(failed)}/{len(checks)} checks pass")
+        if failed:
+            raise DryRunError("preflight failed: " + "; ".join(failed))
         launcher = asyncio.create_task(start_carrier_when_follower_is_up())
         progress("follower: connecting, checks, take-off")
         try:
@@ -348,4 +361,5 @@ async def dry_run(opts: DryRunOptions, progress: Callable[[str], None] = lambda 
             flight.landed = False
             flight.reason = ("the stub world reports a crash: "
                              + (crash[-1].get("detail", "") if crash else "?"))
-    return DryRunResult(flight=flight, carrier=carrier_out, stub=stub.final)
+    return DryRunResult(flight=flight, carrier=carrier_out, stub=stub.final,
+                        preflight=preflight)

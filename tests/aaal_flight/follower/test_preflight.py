@@ -87,3 +87,18 @@ async def test_that_preflight_against_an_unreachable_vehicle_fails_the_link_chec
 async def test_that_preflight_refuses_a_wrong_config_naming_the_key():
     rc, out, err = await _preflight("vehicle.no_such_key=1")
     assert rc == 2 and "no_such_key" in err and out == ""
+
+
+@pytest.mark.parametrize("cmd", ["preflight", "ev-bridge"])
+def test_that_the_arena_commands_have_help(cmd, capsys):
+    from aaal_flight.cli import main
+    with pytest.raises(SystemExit) as exc:
+        main([cmd, "--help"])
+    assert exc.value.code == 0 and "usage" in capsys.readouterr().out
+
+
+def test_that_ev_bridge_refuses_a_config_without_external_vision(capsys):
+    from aaal_flight.cli import main
+    assert main(["ev-bridge", "configs/dry_run.toml", "--set",
+                 "external_vision.enabled=false"]) == 2
+    assert "enabled = false" in capsys.readouterr().err
