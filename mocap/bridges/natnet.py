@@ -33,6 +33,7 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+from collections import Counter
 from dataclasses import dataclass, field
 from typing import Literal
 
@@ -87,6 +88,11 @@ class NatNetConfig:
                 raise ValueError(f"natnet_version {self.natnet_version!r}: {exc}") from None
         for _, name in self.rigid_bodies:
             check_body_name(name)
+        names = [n for _, n in self.rigid_bodies]
+        ids = [i for i, _ in self.rigid_bodies]
+        if len(set(names)) != len(names) or len(set(ids)) != len(ids):
+            raise ValueError(f"rigid_bodies {list(self.rigid_bodies)!r}: each id and each name "
+                             "at most once")
 
     @property
     def unicast(self) -> bool:
@@ -161,6 +167,7 @@ class NatNetSession:
             else None)
         self.server: wire.ServerInfo | None = None
         self.model_names: dict[int, str] | None = None
+        self.ambiguous: frozenset[int] = frozenset()  # ids whose name is not theirs alone
         self.names_stale = False
         self.refused = ""           # set when the server speaks a version we cannot parse
         self._last_connect = -1e18
@@ -245,6 +252,13 @@ class NatNetSession:
                 names[rb_id] = check_body_name(name)
             except ValueError:
                 self.book.count("bad_asset_name")  # published as rb<id>
+        # Two ids under one name would interleave two bodies on one key: hold both (and a
+        # definition taking a name that the config gives to another id).
+        listed = dict(self.cfg.rigid_bodies)
+        taken = set(listed.values())
+        count = Counter(names.values())
+        self.ambiguous = frozenset(i for i, n in names.items() if i not in listed and (
+            count[n] > 1 or n in taken))
         self.model_names = names
         self.names_stale = False
         self._want_modeldef = False
@@ -294,6 +308,9 @@ class NatNetSession:
                 continue
             if self.model_names is None or self.names_stale:
                 self.book.count("held_names_stale")
+                held.add(rb.id)
+            elif rb.id in self.ambiguous:
+                self.book.count("duplicate_name")
                 held.add(rb.id)
             elif rb.id not in self.model_names:
                 self.book.count("unknown_id")

@@ -305,3 +305,16 @@ def test_that_datagrams_from_another_address_are_refused() -> None:
     finally:
         tx.close()
         bridge.close()
+
+
+def test_that_two_ids_under_one_name_are_both_held() -> None:
+    s, book = _connected(names=((1, "follower"), (2, "follower"), (3, "carrier")))
+    assert [m.body for m in s.feed(_frame(ids=(1, 2, 3), n=1), 1.0)] == ["carrier"]
+    assert book.counters()["duplicate_name"] == 2
+    cfg = NatNetConfig(server_address="127.0.0.1", multicast_group="",
+                       rigid_bodies=((5, "carrier"),))
+    s2, book2 = _connected(cfg, names=((3, "carrier"), (5, "spare")))
+    assert [m.body for m in s2.feed(_frame(ids=(3, 5), n=1), 1.0)] == ["carrier"]
+    assert book2.counters()["duplicate_name"] == 1   # id 3's definition takes id 5's name
+    with pytest.raises(ConfigError, match="at most once"):
+        build(NatNetConfig, {"rigid_bodies": [[1, "a"], [2, "a"]]}, source="natnet.toml")
