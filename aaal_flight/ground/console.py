@@ -352,9 +352,6 @@ async def run_console(cfg: GroundLinkConfig, core: ConsoleCore, lines: AsyncIter
             generation += 1
             conn = _Connection(client, generation, loop.time())
             latest = conn
-            # HELP once: a flapping link must not fill the screen with it.
-            out(f"connected to {cfg.host}:{cfg.port} as {cfg.username}; vehicle "
-                f"{cfg.vehicle_id}." + (f" {HELP}" if generation == 1 else ""))
             shower = asyncio.create_task(show(client))
             lost = asyncio.create_task(conn.lost.wait())
             # Commands are addressed to the vehicle's session, from its retained status: give
@@ -363,6 +360,10 @@ async def run_console(cfg: GroundLinkConfig, core: ConsoleCore, lines: AsyncIter
             while core.vehicle_session is None and loop.time() < t_wait and not shower.done():
                 await asyncio.sleep(0.01)
             current = conn
+            # Only now: "connected" is the operator's cue that a typed command will be sent.
+            # HELP once: a flapping link must not fill the screen with it.
+            out(f"connected to {cfg.host}:{cfg.port} as {cfg.username}; vehicle "
+                f"{cfg.vehicle_id}." + (f" {HELP}" if generation == 1 else ""))
             first_connect.set()
             try:
                 await asyncio.wait((shower, lost), return_when=asyncio.FIRST_COMPLETED)
