@@ -66,6 +66,10 @@ class ViconConfig:
     def __post_init__(self) -> None:
         for _, body in self.subjects:
             check_body_name(body)
+        subjects, bodies = [s for s, _ in self.subjects], [b for _, b in self.subjects]
+        if len(set(subjects)) != len(subjects) or len(set(bodies)) != len(bodies):
+            raise ValueError(f"subjects {list(self.subjects)!r}: each subject and each body "
+                             "at most once")
 
 
 class ViconBridge:
@@ -79,6 +83,7 @@ class ViconBridge:
         self._offset = clock_offset_s
         self._publish = publish
         self._names = dict(cfg.subjects)
+        self._taken = set(self._names.values())
         self._last_frame: int | None = None
         self._last_connect = -1e18
         self.frames = 0
@@ -131,6 +136,9 @@ class ViconBridge:
         if self.cfg.only_listed and subject not in self._names:
             return
         body = self._names.get(subject, subject)
+        if subject not in self._names and body in self._taken:
+            self.book.count("duplicate_name", body=body)  # would interleave with a listed one
+            return
         seg = self.client.get_subject_root_segment_name(subject)
         p_mm = self.client.get_segment_global_translation(subject, seg)
         q = self.client.get_segment_global_quaternion(subject, seg)

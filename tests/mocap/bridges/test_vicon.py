@@ -143,3 +143,16 @@ def test_that_a_missing_sdk_is_said_by_name() -> None:
             sdk_client()
     else:
         pytest.skip("pyvicon-datastream is installed here")
+
+
+def test_that_a_subject_named_like_a_mapped_body_is_refused() -> None:
+    q = (1.0, 0.0, 0.0, 0.0)
+    fake = FakeVicon({"Follower": ((0.0, 0.0, 0.0), q), "follower": ((5.0, 0.0, 0.0), q)})
+    fake.connected = True
+    book, out = StatusBook("vicon", "vicon"), []
+    ViconBridge(fake, ViconConfig(subjects=(("Follower", "follower"),)),
+                lambda m: out.append(m) or m, book).step()
+    assert [m.p_enu_m for m in out] == [(0.0, 0.0, 0.0)]
+    assert book.counters()["duplicate_name"] == 1
+    with pytest.raises(ConfigError, match="at most once"):
+        build(ViconConfig, {"subjects": [["A", "x"], ["B", "x"]]}, source="vicon.toml")
