@@ -228,8 +228,13 @@ async def restore_params(cfg: FlightConfig, log_dir: str | Path) -> dict[str, fl
         param = ParamAsync(link.system)
         t = cfg.vehicle.command_timeout_s
         for name, v in before.items():
-            if float(v).is_integer() and name in ("COM_OBL_RC_ACT",):
-                await asyncio.wait_for(param.set_param_int(name, int(v)), t)
+            try:  # PX4 declares each parameter INT32 or FLOAT: set it as it is declared
+                await asyncio.wait_for(param.get_param_int(name), t)
+                is_int = True
+            except Exception:  # noqa: BLE001 - MAVSDK's ParamError (wrong type) or a timeout
+                is_int = False
+            if is_int:
+                await asyncio.wait_for(param.set_param_int(name, int(round(v))), t)
             else:
                 await asyncio.wait_for(param.set_param_float(name, float(v)), t)
         return await link.read_params(tuple(before))

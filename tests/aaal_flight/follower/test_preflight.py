@@ -102,3 +102,40 @@ def test_that_ev_bridge_refuses_a_config_without_external_vision(capsys):
     assert main(["ev-bridge", "configs/dry_run.toml", "--set",
                  "external_vision.enabled=false"]) == 2
     assert "enabled = false" in capsys.readouterr().err
+
+
+async def test_that_restore_writes_back_the_parameters_a_flight_changed(tmp_path):
+    from aaal_flight.log.writer import FlightLog
+    from sim_stub.world import running_stub
+    log = FlightLog(tmp_path / "flight", meta={})
+    log.event("params", 0.0, text="PX4 parameters set",
+              params={"COM_OF_LOSS_T": 0.5, "COM_OBL_RC_ACT": 4.0},
+              before={"COM_OF_LOSS_T": 1.0, "COM_OBL_RC_ACT": 0.0})
+    log.close()
+    async with running_stub(vehicles=1, gps=True,
+                            params={"COM_OF_LOSS_T": 0.5, "COM_OBL_RC_ACT": 4}) as world:
+        v = world.vehicles[0]
+        p = await asyncio.create_subprocess_exec(
+            sys.executable, "-m", "aaal_flight", "preflight", "configs/dry_run.toml", "--set",
+            f"vehicle.url={v.mavsdk_url}", "--restore", str(tmp_path / "flight"), "--json",
+            stdout=asyncio.subprocess.PIPE, stderr=asyncio.subprocess.PIPE)
+        out, err = await asyncio.wait_for(p.communicate(), 60)
+        assert p.returncode == 0, err.decode()[-2000:]
+        assert json.loads(out)["restored"] == {"COM_OF_LOSS_T": 1.0, "COM_OBL_RC_ACT": 0.0}
+        assert v.params.get("COM_OF_LOSS_T") == 1.0 and v.params.get("COM_OBL_RC_ACT") == 0
+        assert not v.sim.armed
+
+
+async def test_that_restore_refuses_a_log_without_the_values_before(tmp_path):
+    (tmp_path / "events.jsonl").write_text("")
+    rc, out, err = await _preflight_restore(str(tmp_path))
+    assert rc == 1 and "no 'params' event" in err
+
+
+async def _preflight_restore(log: str) -> tuple[int, str, str]:
+    p = await asyncio.create_subprocess_exec(
+        sys.executable, "-m", "aaal_flight", "preflight", "configs/dry_run.toml", "--set",
+        f"vehicle.url=udpin://0.0.0.0:{free_udp_port()}", "--restore", log,
+        stdout=asyncio.subprocess.PIPE, stderr=asyncio.subprocess.PIPE)
+    out, err = await asyncio.wait_for(p.communicate(), 60)
+    return p.returncode, out.decode(), err.decode()
