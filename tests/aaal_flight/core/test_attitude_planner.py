@@ -3,6 +3,7 @@
 import math
 
 import numpy as np
+import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
@@ -59,3 +60,40 @@ def test_that_feedback_is_scaled_before_the_compensation():
 def test_that_an_unreachable_compensation_is_scaled_in_its_direction():
     u = limit_acceleration(np.array([30.0, 0.0, G_M_S2]), np.array([0.0, 3.0, 0.0]), VM)
     assert np.isclose(u[1], 0.0) and u[0] > 0.0
+
+
+def test_that_scaled_feedback_keeps_its_direction():
+    # the applied horizontal is f + s·b with s in [0, 1], on the budget's circle
+    ff = np.array([3.0, -2.0, G_M_S2])
+    fb = np.array([20.0, 5.0, 0.0])
+    u = limit_acceleration(ff, fb, VM)
+    d = u[:2] - ff[:2]
+    s = d @ fb[:2] / (fb[:2] @ fb[:2])
+    assert 0.0 < s < 1.0
+    np.testing.assert_allclose(d, s * fb[:2], atol=1e-12)
+    assert np.hypot(u[0], u[1]) == pytest.approx(G_M_S2 * math.tan(math.radians(45.0)))
+
+
+def test_that_near_full_thrust_the_small_tilt_budget_is_kept():
+    # u_z near a_max leaves a horizontal budget √(a_max² − u_z²) under 1 m/s²: a compensation
+    # beyond it is scaled in its direction; at u_z = a_max the budget is zero (no division)
+    a_max = VM.a_max_m_s2
+    u_z = a_max - 0.02
+    h = math.sqrt(a_max ** 2 - u_z ** 2)
+    assert h < 1.0
+    u = limit_acceleration(np.array([0.95, 0.0, u_z]), np.array([0.0, 0.5, 0.0]), VM)
+    np.testing.assert_allclose(u, [h, 0.0, u_z], atol=1e-12)
+    u = limit_acceleration(np.array([0.0, 0.0, a_max + 5.0]), np.array([1.0, 0.0, 0.0]), VM)
+    np.testing.assert_allclose(u, [0.0, 0.0, a_max], atol=1e-12)
+
+
+def test_that_the_planner_caps_the_normalised_thrust_at_one():
+    # plan_attitude expects a limited u_a; given more, it still never asks PX4 for more than 1
+    _, thrust_n, thrust_norm = plan_attitude(np.array([0.0, 0.0, 3.0 * VM.a_max_m_s2]), 0.0, VM)
+    assert thrust_norm == 1.0 and thrust_n == pytest.approx(VM.mass_kg * 3.0 * VM.a_max_m_s2)
+
+
+def test_that_a_minimum_vertical_acceleration_at_the_maximum_is_refused():
+    a_max = VehicleModel().a_max_m_s2
+    with pytest.raises(ValueError, match="a_z_min_m_s2"):
+        VehicleModel(a_z_min_m_s2=a_max)

@@ -45,6 +45,22 @@ def test_that_inside_theta_m_the_update_is_untouched(direction, y, r, theta_max,
     assert np.array_equal(proj(theta, y, theta_max, eps), y)
 
 
+def test_that_a_small_outward_push_on_the_sphere_is_removed_too():
+    theta = np.array([0.0, 12.5, 0.0])  # on θ_M + ε for θ_M = 12, ε = 0.5
+    out = proj(theta, np.array([0.3, 1e-3, 0.0]), 12.0, 0.5)
+    np.testing.assert_allclose(out, [0.3, 0.0, 0.0], atol=1e-15)
+
+
+def test_that_the_po_state_names_its_estimates_as_copies():
+    comp = ProjectionObserver(POConfig(), lambda e: 3.0 * e)
+    comp.advance(0.01, np.array([1.0, 0.0, 0.0]), np.zeros(3))
+    st = comp.state()
+    assert set(st) == {"e_v_hat", "a_d_hat"}
+    np.testing.assert_array_equal(st["a_d_hat"], comp.a_d_hat)
+    np.testing.assert_array_equal(st["e_v_hat"], comp.e_v_hat)
+    assert st["a_d_hat"] is not comp.a_d_hat and st["e_v_hat"] is not comp.e_v_hat
+
+
 def test_that_the_continuous_projection_alone_keeps_theta_within_theta_m_plus_eps():
     # θ̇ = proj(θ, y) with a constant outward push, integrated finely with no radial clamp:
     # θ settles on the sphere θ_M + ε (where f = 1), not beyond it.

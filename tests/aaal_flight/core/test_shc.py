@@ -131,6 +131,17 @@ def test_that_state_names_the_internal_model():
     comp = SHC(SHCConfig(omegas_rad_s=(1.0, 2.0)))
     st = comp.state()
     assert st["x_c"].shape == (5, 3) and st["e_aw"].shape == (3,)
+    np.testing.assert_array_equal(st["a_d_hat"], ZERO3)  # before any estimate
+    comp.advance(0.01, np.ones(3), ZERO3)
+    a = comp.estimate(np.ones(3))
+    st = comp.state()
+    np.testing.assert_array_equal(st["a_d_hat"], a)  # the last estimate, as floats
+    assert st["a_d_hat"].dtype == float and st["x_c"] is not comp.x_c
+
+
+def test_that_a_repeated_frequency_is_refused_with_its_name():
+    with pytest.raises(ValueError, match="omegas_rad_s: repeated frequency.*distinct"):
+        SHCConfig(omegas_rad_s=(1.0, 1.0))
 
 
 def test_that_the_config_loads_from_toml_and_refuses_bad_values():
