@@ -47,6 +47,14 @@ TARGETS = (
         # renders camera frames and flies the acquisition (3–4 s each): vision, not the laws
         "tests/aaal_flight/core/test_visibility.py::"
         "test_that_with_the_rendered_camera_the_acquisition_lands_where_the_plain_catch_up_fails",
+        # 60 s AHC loops repeated over random bands, loop gains and two steps (2–7 s each): the
+        # grid, constant, saturation and parametrisation tests stay
+        "tests/aaal_flight/core/test_ahc.py::"
+        "test_that_an_unknown_frequency_anywhere_in_the_band_is_learned",
+        "tests/aaal_flight/core/test_ahc.py::"
+        "test_that_a_controller_gain_other_than_the_modelled_one_still_converges",
+        "tests/aaal_flight/core/test_ahc.py::"
+        "test_that_the_frequency_estimate_error_is_the_sampling_s_first_order_bias",
     )),
     Target("aaal_flight/estimation", ("tests/aaal_flight/estimation",)),
     Target("safety", ("tests/safety",), (
