@@ -56,13 +56,14 @@ async def run_bridge(cfg: FlightConfig, *, duration_s: float | None = None,
 
     from aaal_flight.edges.external_vision import ExternalVisionForwarder, direct_odometry_sender
     from aaal_flight.edges.vehicle_link import route_mavsdk_logs, set_gps_global_origin
+    from mocap.streams.clock_sync import ClockServer
     from mocap.streams.zenoh_io import checked_subscriber, open_session
 
     ev, b = cfg.external_vision, cfg.external_vision.bridge
     stop = stop or asyncio.Event()
     route_mavsdk_logs()
     mavsdk = Mavsdk(Configuration.create_manual(1, b.component_id, True))
-    session = sub = None
+    session = sub = clock_server = None
     tasks: list[asyncio.Task] = []
     status = BridgeStatus()
     try:
@@ -84,6 +85,8 @@ async def run_bridge(cfg: FlightConfig, *, duration_s: float | None = None,
             raise EvBridgeError(f"cannot open Zenoh: {exc}") from None
         sub = checked_subscriber(session, keys=cfg.mocap.zenoh.keys, bodies=[ev.body],
                                  clock=clock, cfg=cfg.mocap.plausibility)
+        # Mocap bridges on other computers re-base onto this clock (docs/mocap.md, Clocks).
+        clock_server = ClockServer(session, cfg.mocap.zenoh.keys, clock=clock)
         fwd = ExternalVisionForwarder(sub.latest, direct_odometry_sender(system, target), ev,
                                       clock=clock, encode=None)
         tasks.append(asyncio.create_task(fwd.run(), name="ev-forward"))
@@ -118,9 +121,10 @@ async def run_bridge(cfg: FlightConfig, *, duration_s: float | None = None,
         for task in tasks:
             with contextlib.suppress(asyncio.CancelledError, Exception):
                 await task
-        if sub is not None:
-            with contextlib.suppress(Exception):
-                sub.close()
+        for obj in (sub, clock_server):
+            if obj is not None:
+                with contextlib.suppress(Exception):
+                    obj.close()
         if session is not None:
             with contextlib.suppress(Exception):
                 session.close()

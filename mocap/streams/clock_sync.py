@@ -23,6 +23,7 @@ them.
 
 from __future__ import annotations
 
+import hashlib
 import math
 import secrets
 import struct
@@ -31,6 +32,7 @@ import time
 from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Literal
 
 import zenoh
@@ -58,6 +60,18 @@ class ClockConfig:
     timeout_s: float = field(default=1.0, metadata=positive())
 
 
+def _monotonic_clock_id() -> bytes:
+    """This boot's id (Linux), which names its CLOCK_MONOTONIC; random where there is none."""
+    try:
+        boot = Path("/proc/sys/kernel/random/boot_id").read_bytes().strip()
+    except OSError:
+        return _PROCESS_ID
+    return hashlib.sha256(b"aaal-clock:" + boot).digest()[:_ID_BYTES]
+
+
+_PROCESS_ID = secrets.token_bytes(_ID_BYTES)
+
+
 class ClockServer:
     """Answers every clock query with ``clock()`` (the app's clock), the query's nonce and
     this server's random id (so a bridge sees two servers answering, and refuses both)."""
@@ -65,7 +79,10 @@ class ClockServer:
     def __init__(self, session: zenoh.Session, keys: KeyConfig | None = None, *,
                  clock: Callable[[], float] = time.monotonic) -> None:
         self._clock = clock
-        self.server_id = secrets.token_bytes(_ID_BYTES)
+        # The id names the clock, not the process: every server on one machine reading its
+        # CLOCK_MONOTONIC (the app, the EV bridge) answers alike, so they never conflict.
+        self.server_id = _monotonic_clock_id() if clock is time.monotonic else \
+            secrets.token_bytes(_ID_BYTES)
         self.key = clock_key(keys or KeyConfig())
         self.answered = 0
         self._q = session.declare_queryable(self.key, self._on_query)

@@ -98,3 +98,23 @@ def test_that_a_synced_bridge_stamps_on_the_app_clock_and_an_unsynced_one_publis
     app.close()
     assert proc.returncode == 0, err
     assert json.loads(out.strip().splitlines()[-1])["counters"]["clock_unsynced"] > 20
+
+
+def test_that_two_servers_on_this_machine_answer_as_one_clock() -> None:
+    port = free_tcp_port()
+    app = open_session(loopback_config(listen_port=port))
+    ev = open_session(loopback_config(connect_ports=[port]))
+    bridge = open_session(loopback_config(connect_ports=[port]))
+    servers = [ClockServer(app), ClockServer(ev)]  # the app and the EV bridge, one clock
+    sync = ClockSync(bridge, ClockConfig(mode="sync", period_s=0.05, max_uncertainty_s=0.05))
+    try:
+        assert servers[0].server_id == servers[1].server_id
+        assert wait_until(lambda: sync.offset() is not None and all(s.answered for s in servers),
+                          timeout_s=10)
+        assert sync.conflicts == 0 and abs(sync.offset()) < 0.05
+    finally:
+        sync.close()
+        for s in servers:
+            s.close()
+        for z in (bridge, ev, app):
+            z.close()
