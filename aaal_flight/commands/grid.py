@@ -7,6 +7,7 @@ import json
 import sys
 
 from aaal_flight.commands.sim import add_scenario_args
+from aaal_flight.resources import MissingExtra
 from aaal_flight.sim.executor import add_executor_args
 
 
@@ -77,7 +78,11 @@ def run(args: argparse.Namespace) -> int:
             res = grid.run_grid(cells, ex, on_row=on_row)
     done = res.done
     sink.finish(done)
-    grid.write_parquet(parquet_path, fields, done)
+    try:
+        grid.write_parquet(parquet_path, fields, done)
+    except MissingExtra as exc:  # the CSV holds every row: say what is missing, go on
+        print(f"aaal grid: no Parquet file: {exc}", file=sys.stderr)
+        parquet_path = None
     groups = grid.summarize(cells, res)
     errors = sum(1 for r in done if r["outcome"] == "error")
     summary = {
@@ -86,7 +91,8 @@ def run(args: argparse.Namespace) -> int:
         "corners": None if corners is None else {k: list(v) for k, v in corners.items()},
         "executor": ex.describe(), "cells": len(cells), "done": len(done),
         "landed": sum(1 for r in done if r["landed"]), "errors": errors,
-        "interrupted": res.interrupted, "csv": str(csv_path), "parquet": str(parquet_path),
+        "interrupted": res.interrupted, "csv": str(csv_path),
+        "parquet": None if parquet_path is None else str(parquet_path),
         "groups": groups,
     }
     if args.json:
@@ -107,7 +113,7 @@ def run(args: argparse.Namespace) -> int:
         print(f"{summary['landed']}/{len(done)} landed"
               + (f", {errors} error rows" if errors else "")
               + (f"; interrupted after {len(done)}/{len(cells)}" if res.interrupted else "")
-              + f"; rows in {csv_path} and {parquet_path}")
+              + f"; rows in {csv_path}" + (f" and {parquet_path}" if parquet_path else ""))
     if res.interrupted:
         print("aaal grid: interrupted, the rows done are kept", file=sys.stderr)
         return 130

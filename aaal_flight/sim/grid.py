@@ -22,6 +22,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from aaal_flight.resources import MissingExtra
 from aaal_flight.sim.executor import Executor, ExecutorClosed
 
 # The figures of ``aaal sim --json``, in its order (``scenario`` first).
@@ -259,9 +260,13 @@ class CsvSink:
 
 
 def write_parquet(path: Path, fieldnames: list[str], rows: Sequence[dict[str, Any]]) -> None:
-    """The tidy table as Parquet; each column typed from its values (nulls allowed)."""
-    import pyarrow as pa
-    import pyarrow.parquet as pq
+    """The tidy table as Parquet; each column typed from its values (nulls allowed).
+    Parquet is the ``cluster`` extra's (pyarrow): a flight computer does not carry it."""
+    try:
+        import pyarrow as pa
+        import pyarrow.parquet as pq
+    except ImportError:
+        raise MissingExtra("cluster", "pyarrow") from None
 
     def arrow_type(name: str) -> pa.DataType:
         vals = [r[name] for r in rows if r[name] is not None]

@@ -210,3 +210,16 @@ def test_that_the_envelope_is_the_plant_modules_list_when_there_is_one(monkeypat
     monkeypatch.setitem(sys.modules, "aaal_flight.sim.envelope", fake)
     assert grid.envelope_corners(read_toml(QUICK), QUICK) == {
         "nominal": (), "slow": ("physics_hz=1000.0",)}
+
+
+def test_that_without_pyarrow_the_grid_writes_its_csv_and_says_why_no_parquet(
+        tmp_path, capsys, monkeypatch):
+    monkeypatch.setitem(sys.modules, "pyarrow", None)  # a flight computer: no cluster extra
+    out = tmp_path / "g"
+    rc = main(["grid", QUICK, "--param", "carrier.omega_rad_s=0.5", "--out", str(out),
+               "--json", "--jobs", "1"])
+    captured = capsys.readouterr()
+    summary = json.loads(captured.out)
+    assert rc == 0 and summary["parquet"] is None and summary["done"] == 1
+    assert "pip install 'aaal[cluster]'" in captured.err
+    assert (tmp_path / "g.csv").is_file() and not (tmp_path / "g.parquet").exists()
