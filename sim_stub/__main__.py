@@ -42,6 +42,9 @@ def build_parser() -> argparse.ArgumentParser:
                         "the carrier uses PORT+1")
     r.add_argument("--host", default="127.0.0.1", help="host the ground side runs on")
     r.add_argument("--physics-hz", type=float, default=200.0)
+    r.add_argument("--ulog-dir", default=None, metavar="DIR",
+                   help="write each vehicle's own ULog to DIR/<name>.ulg (PX4's log format: "
+                        "attitude, attitude setpoint, local position, status, events)")
     r.add_argument("--gps", action="store_true",
                    help="GPS-equipped vehicles (outdoor tests); default: an indoor PX4 without "
                         "GNSS, positioned only by the external vision it receives")
@@ -97,7 +100,7 @@ async def _run(args, cfg) -> dict:
     from sim_stub.world import StubWorld
     from sim_stub.world_streams import ZenohStreams
 
-    world = StubWorld(list(cfg.vehicles), physics_hz=cfg.physics_hz)
+    world = StubWorld(list(cfg.vehicles), physics_hz=cfg.physics_hz, ulog_dir=args.ulog_dir)
     session = None
     await world.start()
     try:

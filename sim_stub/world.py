@@ -18,6 +18,7 @@ import dataclasses
 import socket
 import time
 from collections.abc import AsyncIterator, Callable
+from pathlib import Path
 
 import numpy as np
 
@@ -37,8 +38,12 @@ class StubWorld:
     """
 
     def __init__(self, configs: list[StubVehicleConfig], physics_hz: float = 200.0,
-                 clock: Callable[[], float] = time.monotonic) -> None:
+                 clock: Callable[[], float] = time.monotonic,
+                 ulog_dir: str | None = None) -> None:
         self.vehicles = [MavlinkVehicle(c, clock) for c in configs]
+        self.recorders: dict[str, object] = {}
+        if ulog_dir is not None:
+            self.record_ulog(ulog_dir)
         self.physics_dt_s = 1.0 / physics_hz
         self._clock = clock
         self._task: asyncio.Task | None = None
@@ -51,6 +56,17 @@ class StubWorld:
         self.dropped_s = 0.0
         # Zenoh pose/camera publishing (sim_stub.world_streams.ZenohStreams), if attached
         self.streams = None
+
+    def record_ulog(self, ulog_dir: str | Path) -> None:
+        """From now on, write each vehicle's own ULog to ``<ulog_dir>/<name>.ulg`` (closed by
+        :meth:`stop`), as PX4's logger writes one."""
+        from sim_stub.ulog import Px4Recorder
+        Path(ulog_dir).mkdir(parents=True, exist_ok=True)
+        self.recorders = {v.cfg.name: Px4Recorder(Path(ulog_dir) / f"{v.cfg.name}.ulg",
+                                                  v.cfg.name) for v in self.vehicles}
+
+    def close_ulogs(self) -> None:
+        self.close_ulogs()
 
     def true_poses(self) -> list[TruePose]:
         """Every vehicle's true pose now (and the carrier's pad), stamped on the monotonic clock."""
@@ -89,6 +105,9 @@ class StubWorld:
         for v in self.vehicles:
             if v.transport is not None:
                 v.transport.close()
+        for rec in self.recorders.values():
+            rec.close()
+        self.recorders = {}
 
     async def __aenter__(self) -> StubWorld:
         await self.start()
@@ -117,6 +136,9 @@ class StubWorld:
         for v in order:
             ground, d_pad = self.surface_under(v)
             v.sim.step(t_s, dt_s, ground)
+            rec = self.recorders.get(v.cfg.name)
+            if rec is not None:
+                rec.step(t_s, v.sim)  # t_s is the boot time its time_boot_ms counts
             if v.sim.quad.touchdown is not None and d_pad is not None:
                 carrier = self.vehicle("carrier")
                 if d_pad > carrier.cfg.pad_radius_m:

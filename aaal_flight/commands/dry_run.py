@@ -6,6 +6,7 @@ import argparse
 import asyncio
 import json
 import sys
+from pathlib import Path
 
 from aaal_flight.resources import arg_type
 
@@ -73,7 +74,9 @@ def run(args: argparse.Namespace) -> int:
         from aaal_flight.log.report import write_report
         from aaal_flight.resources import MissingExtra
         try:
-            paths = write_report(flight.log_dir)
+            from aaal_flight.harness.dry_run import PX4_ULOG
+            ulog = Path(flight.log_dir) / PX4_ULOG
+            paths = write_report(flight.log_dir, ulog=ulog if ulog.exists() else None)
             progress(f"report: {paths[0].parent}")
         except MissingExtra as exc:  # a flight computer without the plots extra
             progress(f"report not written: {exc}")

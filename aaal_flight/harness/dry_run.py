@@ -33,12 +33,15 @@ import dataclasses
 import json
 import math
 import os
+import shutil
 import signal
 import subprocess
 import sys
+import tempfile
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Literal
 
 import numpy as np
@@ -103,13 +106,24 @@ def _die_with_parent() -> None:
         pass  # not Linux: the --duration limit still ends it
 
 
+PX4_ULOG = "px4_follower.ulg"  # the stub follower's ULog in the flight's log directory
+
+
+def _keep_ulog(ulog_dir: str, log_dir: str) -> None:
+    src = Path(ulog_dir) / "follower.ulg"
+    if log_dir and src.exists() and Path(log_dir).is_dir():
+        shutil.move(str(src), str(Path(log_dir) / PX4_ULOG))
+    shutil.rmtree(ulog_dir, ignore_errors=True)
+
+
 class StubProcess:
     """``python -m sim_stub run`` in a child process, stopped with SIGINT (then SIGKILL)."""
 
     def __init__(self, base_port: int, zenoh_port: int, mocap_rate_hz: float,
                  camera_rate_hz: float, max_duration_s: float = 600.0,
                  camera_latency_s: float = 0.0, gps: bool = True,
-                 params: tuple[tuple[str, float], ...] = ()) -> None:
+                 params: tuple[tuple[str, float], ...] = (), ulog_dir: str | None = None
+                 ) -> None:
         # gps: an outdoor PX4 (--gps); False: the stub's default indoor PX4, which needs the
         # external vision an ev-bridge sends before it has any position
         self.args = [sys.executable, "-m", "sim_stub", "run", "--vehicles", "2",
@@ -119,6 +133,7 @@ class StubProcess:
                      "--zenoh-listen", str(zenoh_port), "--mocap-rate", f"{mocap_rate_hz:g}",
                      "--camera-rate", f"{camera_rate_hz:g}",
                      "--camera-latency-ms", f"{camera_latency_s * 1e3:g}", "--json",
+                     *(["--ulog-dir", ulog_dir] if ulog_dir else []),
                      *(a for n, v in params for a in ("--param", f"{n}={v:g}"))]
         self.proc: subprocess.Popen | None = None
         self.info: dict = {}
@@ -263,11 +278,13 @@ async def dry_run(opts: DryRunOptions, progress: Callable[[str], None] = lambda 
     app_port, carrier_app_port = free_udp_port(), free_udp_port()
     traj = carrier_config(opts)
     cfg = flight_config(opts, app_port, zenoh_port)  # config errors before anything starts
+    # the follower's own PX4 log (ULog), moved into the flight's log directory at the end
+    ulog_dir = tempfile.mkdtemp(prefix="aaal-px4-ulog-")
     stub = StubProcess(base_port, zenoh_port, opts.mocap_rate_hz,
                        opts.camera_rate_hz if opts.source == "camera" else 0.0,
                        max_duration_s=opts.timeout_s + 120.0,
                        camera_latency_s=opts.camera_latency_s, gps=False,
-                       params=ARENA_PX4_PARAMS)
+                       params=ARENA_PX4_PARAMS, ulog_dir=ulog_dir)
     bridges = [BridgeProcess(opts.config, bridge_overrides(body, port, fwd, zenoh_port),
                              opts.timeout_s + 120.0, label=body)
                for body, port, fwd in (("follower", base_port, app_port),
@@ -353,6 +370,7 @@ async def dry_run(opts: DryRunOptions, progress: Callable[[str], None] = lambda 
         for b in bridges:
             await b.stop()
         await stub.stop()
+        _keep_ulog(ulog_dir, app.result.log_dir)
     # The stub world has the last word on what physically happened: a landing the app
     # believes in but the stub saw as a crash (hard or off-pad touchdown) is no landing.
     for v in stub.final.get("vehicles", []):

@@ -44,9 +44,10 @@ def _logic_of(log_dir: str | Path) -> dict[str, float]:
 
 def write_report(log_dir: str | Path, out_dir: str | Path | None = None, *,
                  r_in_m: float | None = None, r_out_m: float | None = None,
-                 h_a_m: float | None = None) -> list[Path]:
+                 h_a_m: float | None = None, ulog: str | Path | None = None) -> list[Path]:
     """Render the report of the flight in ``log_dir`` into ``out_dir`` (default: the log
-    directory's ``report/``); returns the PNG paths."""
+    directory's ``report/``); with ``ulog`` (PX4's ``.ulg`` of the flight) also
+    ``px4_overlay.png``. Returns the PNG paths."""
     plt = figures.pyplot()
     cols = read_ticks(log_dir)
     logic = _logic_of(log_dir)
@@ -108,6 +109,11 @@ def write_report(log_dir: str | Path, out_dir: str | Path | None = None, *,
     ax.set_title("Supervisor action")
     ax.grid(True, alpha=0.3)
     save(fig, "supervisor.png")
+    if ulog is not None:
+        from aaal_flight.log.ulog_overlay import overlay
+        if not Path(ulog).exists():
+            raise FileNotFoundError(f"{ulog}: no such ULog file")
+        paths.append(overlay(log_dir, ulog, out)[0])
     return paths
 
 

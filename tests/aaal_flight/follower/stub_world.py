@@ -12,13 +12,16 @@ from sim_stub.world_streams import PoseStreamConfig, ZenohStreams
 
 @contextlib.asynccontextmanager
 async def in_process_world(*overrides: str, gps: bool = True,
-                           params: dict[str, float] | None = None):
+                           params: dict[str, float] | None = None, ulog_dir=None):
     """Yields ``(FlightConfig, follower stub vehicle)``; ``overrides`` go to the config.
 
+    ``ulog_dir``: the stub vehicles write their ULogs there.
     ``gps``: GPS-equipped stub PX4s (the default here); False: the indoor ones, positioned only
     by the external vision they receive (give them ``params`` that make EKF2 fuse it)."""
     zport = free_tcp_port()
     async with running_stub(vehicles=2, gps=gps, params=params) as world:
+        if ulog_dir is not None:  # each vehicle's own ULog, closed when the world stops
+            world.record_ulog(ulog_dir)
         session = open_session(loopback_config(listen_port=zport))
         world.streams = ZenohStreams(session, ["follower", "carrier", "pad"],
                                      PoseStreamConfig(rate_hz=120.0))
