@@ -3,7 +3,8 @@
 Pose capture times must be on the app's monotonic clock (docs/DESIGN.md, "Time"). A bridge
 on the companion computer shares ``CLOCK_MONOTONIC`` with the app and needs nothing. A bridge
 on another computer (Motive's PC, the arena laptop) asks the app's :class:`ClockServer`
-(a queryable on ``<prefix>/_clock``, served by the app's mocap source) for its time:
+(a queryable on ``<prefix>/_clock``, served by the app's mocap source and by ``aaal
+ev-bridge``) for its time:
 
     t0 = local send time,  T = the app's time in the reply,  t1 = local receive time
     offset = T − (t0 + t1) / 2,   |error| ≤ (t1 − t0) / 2
