@@ -519,11 +519,20 @@ class VehicleLink:
         """DO_SET_MODE hold, fire-and-forget: callable from any thread, needs no event loop.
 
         For the loop watchdog: when the control loop is frozen nothing may wait on it."""
+        self._auto_mode_nowait(AutoSubMode.LOITER)
+
+    def land_nowait(self) -> None:
+        """DO_SET_MODE land, fire-and-forget, from any thread: the loop watchdog's escalation
+        when the loop stays frozen (PX4 is in hold by then, out of offboard, so its
+        COM_OF_LOSS_T failsafe no longer applies)."""
+        self._auto_mode_nowait(AutoSubMode.LAND)
+
+    def _auto_mode_nowait(self, sub_mode: AutoSubMode) -> None:
         from mavsdk.plugins.mavlink_direct import MavlinkMessage
         fields = {"target_system": self._target_sys, "target_component": 1,
                   "command": MAV_CMD_DO_SET_MODE, "confirmation": 0,
                   "param1": float(MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | 128),
-                  "param2": float(MainMode.AUTO), "param3": float(AutoSubMode.LOITER),
+                  "param2": float(MainMode.AUTO), "param3": float(sub_mode),
                   "param4": 0.0, "param5": 0.0, "param6": 0.0, "param7": 0.0}
         msg = MavlinkMessage(message_name="COMMAND_LONG", target_system_id=self._target_sys,
                              target_component_id=1, fields_json=json.dumps(fields))

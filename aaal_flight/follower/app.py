@@ -113,7 +113,9 @@ class FlightApp:
         self._action_counts: dict[str, int] = {}
         self._last_action = Action.NONE
         self._last_triggers: tuple = ()
-        self.watchdog = LoopWatchdog(cfg.landing.loop_freeze_s, self._freeze_hold)
+        self.watchdog = LoopWatchdog(cfg.landing.loop_freeze_s, self._freeze_hold,
+                                     land_after_s=cfg.landing.loop_frozen_land_s,
+                                     on_frozen_long=self._frozen_land)
         self._t_not_offboard: float | None = None
 
     @property
@@ -128,6 +130,10 @@ class FlightApp:
     def _freeze_hold(self) -> None:
         """Watchdog thread: the loop is silent; ask PX4 to hold (no await, no loop needed)."""
         self.link.hold_nowait()
+
+    def _frozen_land(self) -> None:
+        """Watchdog thread: the loop stayed frozen after the hold; ask PX4 to land."""
+        self.link.land_nowait()
 
     def _event(self, kind: str, **fields: Any) -> None:
         t = self.clock()

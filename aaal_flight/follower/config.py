@@ -50,6 +50,9 @@ class LandingConfig:
     # the loop watchdog thread: a control loop silent for this long is switched to hold from
     # the watchdog thread, without the loop's help (PX4's COM_OF_LOSS_T is the next barrier)
     loop_freeze_s: float = field(default=0.25, metadata=bounds(0.02, 5.0))
+    # ... and still silent this long after that hold: the watchdog thread asks PX4 to land (the
+    # hold took PX4 out of offboard, so COM_OF_LOSS_T no longer ends it)
+    loop_frozen_land_s: float = field(default=3.0, metadata=bounds(0.1, 60.0))
     max_flight_s: float = field(default=180.0, metadata=positive())
 
 

@@ -64,6 +64,10 @@ async def test_that_the_watchdog_hold_works_from_another_thread():
             th.start()
             th.join()
             await link.wait_until(lambda: link.telemetry.flight_mode == "HOLD", 3.0, "hold")
+            th = threading.Thread(target=link.land_nowait)  # its escalation: frozen for good
+            th.start()
+            th.join()
+            await link.wait_until(lambda: link.telemetry.flight_mode == "LAND", 3.0, "land")
 
 
 async def test_that_an_unreachable_vehicle_is_a_clear_error():
