@@ -49,6 +49,7 @@ from mocap.base.tomlconf import bounds, positive
 # SET_ATTITUDE_TARGET type_mask: ignore body roll, pitch and yaw rates
 ATTITUDE_TARGET_IGNORE_RATES = 1 | 2 | 4
 MAV_RESULT_ACCEPTED = 0
+MAV_CMD_DO_FLIGHTTERMINATION = 185
 
 
 _log = logging.getLogger("aaal.mavsdk")
@@ -124,6 +125,8 @@ class VehicleLinkConfig:
     # The vehicle's MAVLink ids (PX4's MAV_SYS_ID, and MAV_COMP_ID_AUTOPILOT1 = 1): only this
     # autopilot is connected to, and telemetry from any other system or component (compid 0
     # included) is ignored and counted, never obeyed.
+    # A KILL that PX4 refused (after retries) escalates to flight termination only if allowed.
+    flight_termination: bool = False
     system_id: int = field(default=1, metadata=bounds(1, 255))
     component_id: int = field(default=1, metadata=bounds(1, 255))
 
@@ -543,7 +546,16 @@ class VehicleLink:
         await self._action("disarm")
 
     async def kill(self) -> None:
+        """MAVSDK's kill: MAV_CMD_COMPONENT_ARM_DISARM with the force magic (21196), i.e. a
+        forced disarm: the motors stop at once, in the air too. Not flight termination."""
         await self._action("kill")
+
+    async def terminate(self) -> None:
+        """MAV_CMD_DO_FLIGHTTERMINATION (185, param1 = 1): PX4's flight termination (motors off,
+        parachute if fitted; not reversible in flight). Only where the config allows it."""
+        result = await self._command_long(MAV_CMD_DO_FLIGHTTERMINATION, 1.0)
+        if result != MAV_RESULT_ACCEPTED:
+            raise VehicleLinkError(f"vehicle refused flight termination (MAV_RESULT {result})")
 
     async def request_offboard(self) -> None:
         """DO_SET_MODE OFFBOARD, raising :class:`VehicleLinkError` unless PX4 accepts it. PX4

@@ -34,6 +34,7 @@ from aaal_flight.edges.vehicle_link import VehicleLink, VehicleLinkError
 from aaal_flight.follower.bringup import Bringup
 from aaal_flight.follower.config import FlightConfig
 from aaal_flight.follower.records import FlightResult, telemetry_sample, tick_row
+from aaal_flight.follower.terminal import command_terminal
 from aaal_flight.follower.watchdog import LoopWatchdog
 from aaal_flight.log.replay import (
     MEASUREMENT_TOPIC,
@@ -454,8 +455,12 @@ class FlightApp:
         the watchdog's hold override what was just asked."""
         self.watchdog.disarm()
         self._final_action = action
-        with contextlib.suppress(VehicleLinkError):
-            await getattr(self.link, action)()
+        done = await command_terminal(
+            self.link, action, lambda kind, text: self._event(kind, text=text, action=action),
+            flight_termination=self.cfg.vehicle.flight_termination)
+        if done != action:
+            # every try refused: None lets the shutdown land what is still in the air
+            self._final_action = done
 
     def _check_tasks(self) -> None:
         """A task that died (pose pump, ground link, external vision) ends the flight through
