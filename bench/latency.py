@@ -11,6 +11,10 @@ For every setpoint: e2e = stub receive time − capture time of the newest pose 
 (this includes the wait for the next tick: at 100 Hz up to 10 ms). Jitter = |period − 1/rate|.
 
     .venv/bin/python bench/latency.py [--seconds 10] [--json]
+    .venv/bin/python bench/latency.py --log-compare [--seconds 30] [--json]
+
+``--log-compare``: the 100 Hz loop twice in one run, flight log off then on (what the app
+records per tick, every mocap sample, 30 Hz camera frames): its period p99 and their ratio.
 
 ``--json`` prints ``{"e2e_p50_ms", "e2e_p99_ms", "jitter_p99_ms_100hz", "jitter_p99_ms_250hz",
 ...}``. Target: e2e p99 ≤ 10 ms, jitter p99 ≤ 2 ms at 100 Hz.
@@ -25,7 +29,9 @@ import json
 import math
 import subprocess
 import sys
+import tempfile
 import textwrap
+import threading
 import time
 
 import numpy as np
@@ -35,6 +41,7 @@ from aaal_flight.core.controller import Controller
 from aaal_flight.edges.pose_sources import MocapSource, MocapSourceConfig
 from aaal_flight.edges.state_history import StateHistory
 from aaal_flight.edges.vehicle_link import VehicleLink, VehicleLinkConfig
+from aaal_flight.log.writer import flatten
 from mocap.base.ports import free_tcp_port
 from mocap.streams.zenoh_io import loopback_config
 from safety.config import SafetyConfig
@@ -60,7 +67,26 @@ PUBLISHER = textwrap.dedent("""
 """)
 
 
-async def measure(rate_hz: float, seconds: float, pose_rate_hz: float) -> dict:
+def _frames_into(log, stop: threading.Event) -> None:
+    """30 Hz camera frames (640×480) into the flight log, as a camera flight's grab thread."""
+    from log_writer import arena_frame  # bench/log_writer.py: a lit floor with a pad, noise
+    img = arena_frame(np.random.default_rng(0))
+    k, t0 = 0, time.monotonic()
+    while not stop.is_set():
+        log.camera_frame(time.monotonic(), k, img)
+        k += 1
+        time.sleep(max(0.0, t0 + k / 30.0 - time.monotonic()))
+
+
+async def measure(rate_hz: float, seconds: float, pose_rate_hz: float,
+                  log_dir: str | None = None) -> dict:
+    """One run; with ``log_dir`` the flight log records what the app records (tick rows, tick
+    inputs, every mocap sample, the PX4 clock) plus 30 Hz camera frames."""
+    log = None
+    if log_dir is not None:
+        from aaal_flight.log.writer import FlightLog
+        log = FlightLog(log_dir, meta={"bench": "latency"})
+    frames_stop = threading.Event()
     stub = StubThread()
     stub.start()
     vehicle = stub.world.vehicles[0]
@@ -73,6 +99,12 @@ async def measure(rate_hz: float, seconds: float, pose_rate_hz: float) -> dict:
         src = MocapSource(MocapSourceConfig(zenoh=loopback_config(connect_ports=[zport]),
                                             carrier_body="pad",
                                             pad_offset_body_m=(0.0, 0.0, 0.0)), history)
+        src.recorder = log
+        feeder = None
+        if log is not None:
+            feeder = threading.Thread(target=_frames_into, args=(log, frames_stop),
+                                      daemon=True)
+            feeder.start()
         ctl = Controller(ControllerConfig(rate_hz=rate_hz,
                                           compensator=CompensatorConfig(kind="shc"),
                                           estimator=EstimatorConfig(kind="kf")))
@@ -108,15 +140,27 @@ async def measure(rate_hz: float, seconds: float, pose_rate_hz: float) -> dict:
                 # hover-ish: the bench measures timing, it does not land
                 link.send_attitude(np.array([1.0, 0, 0, 0]), out.thrust_norm)
                 ticks.append((t, t_last_capture, out.thrust_norm))
+                if log is not None:  # the app's per-tick records (row, tick input, clock)
+                    row: dict = {"t_s": t, "q": rec.q, "out_thrust": out.thrust_norm}
+                    for name, v in (("p_f", fol.p_enu_m), ("v_f", fol.v_enu_m_s),
+                                    ("q_f", fol.q_wxyz), ("e_p", rec.e_p), ("e_v", rec.e_v),
+                                    ("u_a", rec.u_a), ("a_d_hat", rec.a_d_hat)):
+                        flatten(name, v, row)
+                    log.tick(row)
+                    log.record("/aaal/tick_input", t, {"t_s": t, "row": row}, "aaal.TickInput")
+                    log.vehicle_clock(t, link.vehicle_clock.offset_s)
             await asyncio.sleep(0.1)
             got = list(vehicle.recorder.attitude_targets)[n0:]
             await src.stop()
             with contextlib.suppress(Exception):
                 await link.land()
     finally:
+        frames_stop.set()
         pub.kill()
         pub.wait()
         stub.stop()
+        if log is not None:
+            log.close()
     # setpoints arrive in order on loopback; check the pairing by the thrust values (float32)
     m = min(len(got), len(ticks))
     e2e, mismatched = [], 0
@@ -129,7 +173,12 @@ async def measure(rate_hz: float, seconds: float, pose_rate_hz: float) -> dict:
     tt = np.array([t for t, _, _ in ticks])
     jitter = np.abs(np.diff(tt) - 1.0 / rate_hz)
     e2e_ms = np.array(e2e) * 1000
-    return {"rate_hz": rate_hz, "setpoints": len(ticks), "received": len(got),
+    periods = np.diff(tt)
+    return {"rate_hz": rate_hz, "logging": log is not None,
+            "period_p99_ms": float(np.percentile(periods, 99) * 1000),
+            "log_failed": None if log is None else log.failed,
+            "log_lost_rows": 0 if log is None else log.lost_rows,
+            "setpoints": len(ticks), "received": len(got),
             "unpaired": mismatched, "e2e_p50_ms": float(np.median(e2e_ms)),
             "e2e_p99_ms": float(np.percentile(e2e_ms, 99)),
             "jitter_p50_ms": float(np.median(jitter) * 1000),
@@ -142,7 +191,29 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--pose-rate-hz", type=float, default=240.0,
                     help="mocap publisher rate (default 240)")
     ap.add_argument("--json", action="store_true", help="print one JSON object")
+    ap.add_argument("--log-compare", action="store_true",
+                    help="only 100 Hz, twice in this run: flight log off, then on (tick rows, "
+                    "tick inputs, every mocap sample, 30 Hz 640×480 frames); prints the loop "
+                    "period p99 of each and their ratio")
     args = ap.parse_args(argv)
+    if args.log_compare:
+        with tempfile.TemporaryDirectory() as d:
+            off = asyncio.run(measure(100.0, args.seconds, args.pose_rate_hz))
+            on = asyncio.run(measure(100.0, args.seconds, args.pose_rate_hz, f"{d}/log"))
+        out = {"period_p99_ms_log_off": round(off["period_p99_ms"], 2),
+               "period_p99_ms_log_on": round(on["period_p99_ms"], 2),
+               "period_p99_ratio_on_off": round(on["period_p99_ms"] / off["period_p99_ms"], 3),
+               "jitter_p99_ms_log_off": round(off["jitter_p99_ms"], 2),
+               "jitter_p99_ms_log_on": round(on["jitter_p99_ms"], 2), "runs": [off, on]}
+        if args.json:
+            print(json.dumps(out))
+        else:
+            print(f"100 Hz loop period p99: log off {out['period_p99_ms_log_off']:.2f} ms, "
+                  f"log on {out['period_p99_ms_log_on']:.2f} ms "
+                  f"(ratio {out['period_p99_ratio_on_off']}); jitter p99 "
+                  f"{out['jitter_p99_ms_log_off']:.2f} → {out['jitter_p99_ms_log_on']:.2f} ms; "
+                  f"log lost rows {on['log_lost_rows']}, failed {on['log_failed']}")
+        return 0
     r100 = asyncio.run(measure(100.0, args.seconds, args.pose_rate_hz))
     r250 = asyncio.run(measure(250.0, args.seconds, args.pose_rate_hz))
     out = {"e2e_p50_ms": round(r100["e2e_p50_ms"], 2), "e2e_p99_ms": round(r100["e2e_p99_ms"], 2),

@@ -52,7 +52,7 @@ def _tick_input(t: float) -> dict:
             "action": "NONE"}
 
 
-def _frame(rng: np.random.Generator) -> np.ndarray:
+def arena_frame(rng: np.random.Generator) -> np.ndarray:
     # a lit arena floor: gradients, a pad-like square, sensor noise (JPEG size like a real view)
     y, x = np.mgrid[0:480, 0:640]
     img = np.stack([(x * 0.3 + y * 0.1) % 255, (y * 0.4) % 255, (x * 0.2) % 255], axis=-1)
@@ -63,29 +63,35 @@ def _frame(rng: np.random.Generator) -> np.ndarray:
 
 def run(seconds: float, frames: bool) -> dict:
     rng = np.random.default_rng(1)
-    images = [_frame(rng) for _ in range(8)]
+    images = [arena_frame(rng) for _ in range(8)]
     with tempfile.TemporaryDirectory() as d:
         log = FlightLog(Path(d) / "f", meta={"bench": True})
         cid = time.pthread_getcpuclockid(log._thread.ident)
-        w0, c0, q0 = time.monotonic(), time.clock_gettime(cid), time.thread_time()
+        w0, c0 = time.monotonic(), time.clock_gettime(cid)
+        queued_cpu = 0.0  # the caller's CPU inside the log's calls only
         k = n_frames = n_mocap = 0
         t_next = w0
         while time.monotonic() - w0 < seconds:
             t_next += 0.01
             time.sleep(max(0.0, t_next - time.monotonic()))
             t = time.monotonic()
-            log.tick(_row(k, t))
-            log.record("/aaal/tick_input", t, _tick_input(t), "aaal.TickInput")
-            log.vehicle_clock(t, 1000.0 + 1e-7 * k)
+            row, inp = _row(k, t), _tick_input(t)
+            samples = []
             while n_mocap < (t - w0) * 120.0:
-                log.mocap_sample(PoseMessage("pad", t - 0.004, (0.1, 0.2, 1.0),
-                                             (1.0, 0.0, 0.0, 0.0), seq=n_mocap))
+                samples.append(PoseMessage("pad", t - 0.004, (0.1, 0.2, 1.0),
+                                           (1.0, 0.0, 0.0, 0.0), seq=n_mocap))
                 n_mocap += 1
+            c = time.thread_time()
+            log.tick(row)
+            log.record("/aaal/tick_input", t, inp, "aaal.TickInput")
+            log.vehicle_clock(t, 1000.0 + 1e-7 * k)
+            for m in samples:
+                log.mocap_sample(m)
             while frames and n_frames < (t - w0) * 30.0:
                 log.camera_frame(t - 0.05, n_frames, images[n_frames % len(images)])
                 n_frames += 1
+            queued_cpu += time.thread_time() - c
             k += 1
-        queued_cpu = time.thread_time() - q0
         log.wait_written(30.0)
         wall = time.monotonic() - w0
         cpu = time.clock_gettime(cid) - c0

@@ -5,7 +5,6 @@ from __future__ import annotations
 import argparse
 import asyncio
 import json
-import sys
 
 
 def register(subparsers) -> None:
@@ -40,10 +39,19 @@ def run(args: argparse.Namespace) -> int:
     if args.ci:
         rows = [(f, q) for f, q in rows if (f.name, q) in CI_ROWS]
 
-    def progress(text: str) -> None:
-        print(f"[faults] {text}", file=sys.stderr, flush=True)
+    from aaal_flight.sim.progress import landing_bar
+    # one bar over the rows, the row's step beside it; silent when stderr is not a terminal
+    with landing_bar(len(rows), "faults") as bar:
+        failed = 0
 
-    rows = asyncio.run(run_matrix(rows, MatrixOptions(log_dir=args.log_dir), progress))
+        def done(r) -> None:
+            nonlocal failed
+            failed += not r.passed
+            bar.update(1)
+            bar.set_postfix_str(f"{failed} failed", refresh=True)
+
+        rows = asyncio.run(run_matrix(rows, MatrixOptions(log_dir=args.log_dir),
+                                      lambda text: bar.set_description_str(text[:40]), done))
     if args.json:
         print(json.dumps([r.as_dict() for r in rows]))
     else:

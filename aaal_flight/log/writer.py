@@ -216,8 +216,9 @@ class FlightLog:
 
     def record(self, topic: str, t_s: float, payload: Mapping[str, Any],
                schema: str = "aaal.Record") -> None:
-        """Any JSON record on ``topic`` (e.g. the replay's tick inputs)."""
-        self._put(("record", t_s, (topic, schema, _jsonable(payload, _null))))
+        """Any JSON record on ``topic`` (e.g. the replay's tick inputs). Not copied: the
+        caller hands over a payload it builds fresh and does not change again."""
+        self._put(("record", t_s, (topic, schema, payload)))
 
     def mocap_sample(self, msg: Any) -> None:
         """One raw mocap sample (a :class:`mocap.streams.schema.PoseMessage`)."""
@@ -354,7 +355,7 @@ class FlightLog:
                        schemas.log_entry(t_s, k, str(body.get("text", k)), level))
         elif kind == "record":
             topic, schema, payload = body
-            self._emit(topic, schema, t_s, payload)
+            self._emit(topic, schema, t_s, _jsonable(payload, _null))
         elif kind == "mocap":
             m = body
             self._emit(MOCAP_PREFIX + m.body, "aaal.MocapSample", t_s, _jsonable({

@@ -269,8 +269,11 @@ async def run_row(spec: FaultSpec, q: int, mopts: MatrixOptions,
 
 
 async def run_matrix(rows: list[tuple[FaultSpec, int]], mopts: MatrixOptions,
-                     progress: Callable[[str], None] = lambda s: None) -> list[RowResult]:
-    """Run ``rows`` (fault, q) one after the other (each is a whole dry run)."""
+                     progress: Callable[[str], None] = lambda s: None,
+                     row_done: Callable[[RowResult], None] = lambda r: None
+                     ) -> list[RowResult]:
+    """Run ``rows`` (fault, q) one after the other (each is a whole dry run); ``row_done``
+    after each (the progress bar)."""
     out = []
     for spec, q in rows:
         progress(f"{spec.name} q={q}: flying")
@@ -285,4 +288,5 @@ async def run_matrix(rows: list[tuple[FaultSpec, int]], mopts: MatrixOptions,
         progress(f"{spec.name} q={q}: {'PASS' if r.passed else 'FAIL'} "
                  f"{r.observed_action} {r.reaction_time_s} {r.problems}")
         out.append(r)
+        row_done(r)
     return out
