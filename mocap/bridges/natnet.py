@@ -74,6 +74,8 @@ class NatNetConfig:
     connect_retry_s: float = field(default=1.0, metadata=positive())
     modeldef_retry_s: float = field(default=1.0, metadata=positive())
     modeldef_refresh_s: float = field(default=10.0, metadata=positive())
+    # Nothing heard from the server this long: connect again (Motive restarted, or dropped us).
+    reconnect_after_s: float = field(default=3.0, metadata=positive())
     # Motive's own latency (transmit − mid-exposure) above this is not believed.
     max_motive_latency_s: float = field(default=0.5, metadata=positive())
 
@@ -176,6 +178,7 @@ class NatNetSession:
         self._last_modeldef = -1e18
         self._want_modeldef = self.commands and cfg.use_model_names
         self._last_frame: int | None = None
+        self._last_heard = -1e18
         self.frames = 0
         book.set_state("connecting" if self.commands else "listening")
 
@@ -185,6 +188,14 @@ class NatNetSession:
             return []
         out = []
         c = self.cfg
+        if self.server is not None and now_s - self._last_heard > c.reconnect_after_s:
+            self.server, self._last_frame = None, None
+            self._last_connect = -1e18
+            # Another Motive (or the same one restarted) may have other assets under the ids.
+            self.names_stale = True
+            self._want_modeldef = c.use_model_names
+            self.book.count("reconnects")
+            self.book.set_state("connecting", f"nothing heard for {c.reconnect_after_s:g} s")
         if self.server is None:
             if now_s - self._last_connect >= c.connect_retry_s:
                 self._last_connect = now_s
@@ -207,6 +218,7 @@ class NatNetSession:
         except NatNetError:
             self.book.count("malformed_frame")
             return []
+        self._last_heard = t_receive_s
         if mid == wire.NAT_FRAMEOFDATA:
             return self._frame(data, t_receive_s)
         if mid == wire.NAT_SERVERINFO and self.commands:

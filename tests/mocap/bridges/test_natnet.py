@@ -318,3 +318,16 @@ def test_that_two_ids_under_one_name_are_both_held() -> None:
     assert book2.counters()["duplicate_name"] == 1   # id 3's definition takes id 5's name
     with pytest.raises(ConfigError, match="at most once"):
         build(NatNetConfig, {"rigid_bodies": [[1, "a"], [2, "a"]]}, source="natnet.toml")
+
+
+def test_that_a_silent_server_is_connected_again() -> None:
+    s, book = _connected()
+    assert [m.body for m in s.feed(_frame(n=500), 1.0)] == ["follower", "carrier"]
+    assert w.connect_packet() not in s.due(3.5)
+    assert s.due(4.1) == [w.connect_packet()]          # 3 s of silence: Motive restarted?
+    assert book.counters()["reconnects"] == 1 and book.snapshot(4.1).state == "connecting"
+    s.feed(nb.server_info((4, 1, 0, 0)), 4.2)
+    assert s.feed(_frame(n=1), 4.25) == []              # names not known to be current yet
+    s.feed(nb.modeldef((4, 1), [(1, "follower"), (2, "carrier")]), 4.3)
+    # Motive counts frames from the start again: taken, not refused as out of order.
+    assert [m.body for m in s.feed(_frame(n=3), 4.4)] == ["follower", "carrier"]
