@@ -81,6 +81,27 @@ _INDOOR_PARAMS: tuple[ParamSpec, ...] = (
 )
 PARAMS = (*PARAMS, *_INDOOR_PARAMS)
 
+
+def _px4_control_specs() -> tuple[ParamSpec, ...]:
+    """PX4's attitude/rate controller and thrust-curve parameters, declared once in the plant
+    (:class:`sim_stub.px4_control.Px4Gains`: PX4's names, defaults and bounds)."""
+    import dataclasses
+
+    from sim_stub.px4_control import PX4_PARAM_FIELDS, Px4Gains
+
+    fields = {f.name: f for f in dataclasses.fields(Px4Gains)}
+    out = []
+    for name, (attr, unit, doc) in PX4_PARAM_FIELDS.items():
+        f = fields[attr]
+        out.append(ParamSpec(name, MAV_PARAM_TYPE_REAL32, float(f.default), f.metadata["lo"],
+                             f.metadata["hi"], unit, doc))
+    return tuple(out)
+
+
+# Their own block, after the vehicle's rules: served and settable like the others.
+PARAMS = PARAMS + _px4_control_specs()
+
+
 class ParamError(KeyError):
     """Unknown parameter name or index."""
 
@@ -108,6 +129,7 @@ class ParamStore:
         self._order = [s.name for s in specs]
         self._values = {s.name: float(s.default) for s in specs}
         self.sets: list[tuple[str, float]] = []  # every accepted PARAM_SET, for tests
+        self.version = 0  # counts accepted sets: users re-read what they derived on a change
         for name, value in (overrides or {}).items():
             self.set(name, value)
 
@@ -146,4 +168,5 @@ class ParamStore:
             raise ValueError(f"{name}={value!r} outside [{spec.lo}, {spec.hi}]")
         self._values[name] = v
         self.sets.append((name, v))
+        self.version += 1
         return v

@@ -43,6 +43,7 @@ from sim_stub.position_controller import (
     gains_from_params,
 )
 from sim_stub.px4_commander import Px4Commander
+from sim_stub.px4_control import PX4_PARAM_FIELDS, gains_of_params
 from sim_stub.px4_estimator import Ekf2Position, GeoOrigin
 from sim_stub.px4_modes import FlightMode
 from sim_stub.quadrotor import Ground, Quadrotor, QuadrotorParams, QuadrotorState
@@ -157,6 +158,13 @@ class Px4Vehicle(Px4Commander):
         # The controller's hover thrust must be the plant's, as PX4's estimate converges to it.
         if "MPC_THR_HOVER" in self.params:
             self.params.set("MPC_THR_HOVER", self.quad_params.hover_thrust_norm)
+        # PX4's attitude/rate gains are parameters: the plant's are served (unless the store
+        # was given its own), and a PARAM_SET of one reaches the controllers at the next step
+        given = {n for n, _ in self.params.sets}
+        for name, (attr, _, _) in PX4_PARAM_FIELDS.items():
+            if name in self.params and name not in given:
+                self.params.set(name, getattr(self.quad_params.px4, attr))
+        self._gains_version = -1
         st = QuadrotorState.hovering(self.quad_params, np.array(self.p0_enu_m), self.yaw0_rad)
         st.thrust_n = 0.0
         st.on_ground = True
@@ -337,6 +345,9 @@ class Px4Vehicle(Px4Commander):
              f_ext_enu_n: np.ndarray | None = None) -> None:
         """Advance to ``t_s`` (= previous + ``dt_s``) with ``surface`` under the vehicle."""
         self._surface = surface
+        if self.params.version != self._gains_version:
+            self._gains_version = self.params.version
+            self.quad.set_px4_gains(gains_of_params(self.params, self.quad_params.px4))
         self._failsafes(t_s)
         q_sp, thrust = self._setpoint(dt_s)
         self._q_cmd, self._thrust_cmd = q_sp, thrust

@@ -2,35 +2,48 @@
 
 World frame ENU, body frame FLU, quaternions scalar-first ``(w, x, y, z)`` body → world.
 
-What is modelled, in the order a setpoint travels:
+Two attitude models (``model``):
 
-* **Tilt cap** — an attitude setpoint tilted beyond ``tilt_max_deg`` is tilted back to it about
-  the horizontal axis, keeping its heading (PX4 ``MPC_TILTMAX_AIR``-like).
-* **Attitude tracking** — first order with time constant ``attitude_tau_s`` on the rotation
-  vector of the attitude error, the body rates limited to ``rate_max_rad_s`` (roll, pitch) and
-  ``yaw_rate_max_rad_s`` (PX4 ``MC_ROLLRATE_MAX``/``MC_YAWRATE_MAX``-like). The rates that result
-  are the ``omega_c`` of eq. (1).
-* **Thrust** — linear in normalized thrust through the hover thrust (PX4 ``MPC_THR_HOVER``):
-  ``t = thrust_norm / hover_thrust_norm · m g``, capped at ``thrust_to_weight · m g``, with a
-  first-order motor lag ``thrust_tau_s``.
+* ``"px4"`` (the default: every scenario and dry run) — the setpoint reaches PX4
+  ``link.setpoint_delay_s`` late (MAVLink), then PX4's attitude and rate controllers, its
+  allocator with roll/pitch-first desaturation, four lagged motors on a thrust curve and a rigid
+  body with inertia (:mod:`sim_stub.px4_plant`; PX4 parameter names in ``px4``). No tilt cap:
+  PX4 applies ``MPC_TILTMAX_AIR`` in its position controller, not to offboard attitude
+  setpoints.
+* ``"first_order"`` (the old benchmark vehicle, kept for the tests that need a simple plant) —
+  the setpoint tilted back to ``tilt_max_deg``, first-order attitude tracking with time
+  constant ``attitude_tau_s`` and rate limits ``rate_max_rad_s``/``yaw_rate_max_rad_s``;
+  thrust linear through the hover thrust, capped at ``thrust_to_weight · m g``.
+
+Shared by both:
+
+* **Thrust** — at full command each rotor gives ``m g / (4 hover_thrust_norm)`` (PX4's
+  ``MPC_THR_HOVER`` hovers), first-order motor lag ``thrust_tau_s``.
 * **Translation** — eq. (3), ``m v̇ = −m g e3 + t R e3 + f_e``, where ``f_e`` is the given
   external force (wind, ...) minus linear drag ``m · drag_per_s · v``.
 * **Ground contact** — a :class:`Ground` under the vehicle (floor, or a pad moving with the
   carrier): the vehicle cannot sink below it, rests on it moving with its velocity, and the
   relative vertical speed at the first contact is reported.
 
-Pure and deterministic: time only advances through ``step(dt_s, ...)``.
+What the app sees of this state (EKF2 lag and noise, telemetry delay) is
+:mod:`sim_stub.estimate`. Pure and deterministic: time only advances through
+``step(dt_s, ...)``.
 """
 
 from __future__ import annotations
 
 import math
+from collections import deque
 from dataclasses import dataclass, field
+from typing import Literal
 
 import numpy as np
 
 from mocap.base.frames import quat_multiply, quat_normalize
 from mocap.base.tomlconf import bounds, positive
+from sim_stub.estimate import LinkParams
+from sim_stub.px4_control import Px4Gains
+from sim_stub.px4_plant import Px4Rotors
 
 G_M_S2 = 9.81
 
@@ -39,29 +52,43 @@ G_M_S2 = 9.81
 class QuadrotorParams:
     """The simulated follower; the defaults are the benchmark vehicle.
 
-    T/W 2.0, tilt limit 50°, attitude time constant 0.1 s: the vehicle of both tables.
+    A 1 kg quad X (arm 0.2 m), hover at 0.5 (T/W 2.0), PX4's default attitude and rate gains,
+    30 ms motors, 10 ms setpoint delay, 10 ms EKF lag: the vehicle of both tables.
     """
 
+    model: Literal["px4", "first_order"] = "px4"
     mass_kg: float = field(default=1.0, metadata=positive())
     # PX4 MPC_THR_HOVER: the thrust_norm that hovers (linear thrust model).
     hover_thrust_norm: float = field(default=0.5, metadata=bounds(0.05, 1.0))
     # Thrust available at full command, over weight; the thrust is capped there.
     thrust_to_weight: float = field(default=2.0, metadata=bounds(1.0, 10.0, lo_open=True))
-    # Attitude setpoints tilted beyond this are limited (MPC_TILTMAX_AIR-like).
+    # first_order: setpoints tilted beyond this are limited; both: the runner's tilt failure.
     tilt_max_deg: float = field(default=50.0, metadata=bounds(1.0, 89.0))
-    # First-order attitude tracking of the setpoint.
+    # first_order only: attitude tracking time constant and rate limits.
     attitude_tau_s: float = field(default=0.1, metadata=positive())
     # Body-rate limits: PX4 MC_ROLLRATE_MAX = MC_PITCHRATE_MAX = 220 deg/s, MC_YAWRATE_MAX = 200.
     rate_max_rad_s: float = field(default=math.radians(220.0), metadata=positive())
     yaw_rate_max_rad_s: float = field(default=math.radians(200.0), metadata=positive())
-    # Motor/ESC lag from commanded to produced thrust.
+    # Motor/ESC lag from commanded to produced thrust (per rotor in the px4 model).
     thrust_tau_s: float = field(default=0.03, metadata=bounds(0.0, 1.0))
+    # px4 model: the airframe (quad X) and the real motors' thrust curve f·s² + (1−f)·s.
+    arm_length_m: float = field(default=0.2, metadata=bounds(0.02, 2.0))
+    inertia_kg_m2: tuple[float, float, float] = field(default=(0.011, 0.011, 0.021),
+                                                      metadata=positive())
+    # PX4 CA_ROTORn_KM default: reaction torque per newton of thrust
+    yaw_moment_per_thrust_m: float = field(default=0.05, metadata=bounds(0.0, 0.2))
+    motor_curve_fac: float = field(default=0.3, metadata=bounds(0.0, 1.0))
+    px4: Px4Gains = field(default_factory=Px4Gains)
+    link: LinkParams = field(default_factory=LinkParams)
     # Linear drag: a_drag = -drag_per_s * v (air at rest; wind enters as an external force).
     drag_per_s: float = field(default=0.1, metadata=bounds(0.0, 5.0))
     g_m_s2: float = field(default=G_M_S2, metadata=positive())
 
     @property
     def thrust_max_n(self) -> float:
+        """Thrust at full command: the cap of the first-order model; four full rotors (px4)."""
+        if self.model == "px4":
+            return self.mass_kg * self.g_m_s2 / self.hover_thrust_norm
         return self.thrust_to_weight * self.mass_kg * self.g_m_s2
 
     @property
@@ -154,6 +181,39 @@ class Quadrotor:
         self._sp_limited: tuple[float, float, float, float] = (1.0, 0.0, 0.0, 0.0)
         self._thrust_key: float | None = None
         self._thrust_cmd_n = 0.0
+        # MAVLink: setpoints reach PX4 this late (a FIFO of (time due, q, thrust))
+        self._delay_s = params.link.setpoint_delay_s
+        self._fifo: deque[tuple[float, tuple[float, ...], float]] = deque()
+        self._applied: tuple[tuple[float, ...], float] | None = None
+        self.rotors: Px4Rotors | None = None
+        if params.model == "px4":
+            self.rotors = Px4Rotors(
+                params.px4, params.mass_kg, params.g_m_s2, params.hover_thrust_norm,
+                params.arm_length_m, params.inertia_kg_m2, params.yaw_moment_per_thrust_m,
+                params.motor_curve_fac, params.thrust_tau_s, self.state.thrust_n)
+
+    def set_px4_gains(self, gains: Px4Gains) -> None:
+        """PX4's attitude/rate parameters changed (the stub's PARAM protocol)."""
+        if self.rotors is not None:
+            self.rotors.set_gains(gains)
+
+    def _delayed(self, q_sp: tuple[float, ...], thrust_norm: float
+                 ) -> tuple[tuple[float, ...], float]:
+        """The setpoint PX4 acts on now: the one sent ``setpoint_delay_s`` ago."""
+        if self._delay_s <= 0.0:
+            return q_sp, thrust_norm
+        last = self._fifo[-1] if self._fifo else None
+        if last is None or last[1] != q_sp or last[2] != thrust_norm:
+            self._fifo.append((self.t_s + self._delay_s, q_sp, thrust_norm))
+        while self._fifo and self._fifo[0][0] <= self.t_s + 1e-12:
+            _, q, t = self._fifo.popleft()
+            self._applied = (q, t)
+        if self._applied is None:  # nothing has arrived yet: PX4 holds what it had
+            return tuple(self.state.q_wxyz.tolist()), self._hover_norm_of_state()
+        return self._applied
+
+    def _hover_norm_of_state(self) -> float:
+        return float(self.state.thrust_n) / self.params.thrust_max_n
 
     def step(self, dt_s: float, q_sp_wxyz: np.ndarray, thrust_norm: float,
              f_ext_enu_n: np.ndarray | None = None, ground: Ground | None = None
@@ -163,15 +223,27 @@ class Quadrotor:
         """
         if not dt_s > 0.0:
             raise ValueError(f"dt_s must be > 0, got {dt_s!r}")
+        st = self.state
+        key, thrust_norm = self._delayed(tuple(np.asarray(q_sp_wxyz, dtype=float).tolist()),
+                                         float(thrust_norm))
+
+        if self.rotors is not None:
+            (w, x, y, z), (wx, wy, wz), thrust = self.rotors.step(
+                dt_s, tuple(st.q_wxyz.tolist()), tuple(st.omega_flu_rad_s.tolist()),
+                key, thrust_norm, landed=st.on_ground)
+        else:
+            (w, x, y, z), (wx, wy, wz), thrust = self._first_order(dt_s, key, thrust_norm)
+        return self._translate(dt_s, w, x, y, z, wx, wy, wz, thrust, f_ext_enu_n, ground)
+
+    def _first_order(self, dt_s: float, key: tuple[float, ...], thrust_norm: float):
+        """The old benchmark vehicle: first-order attitude, linear capped thrust."""
         prm = self.params
         st = self.state
         w, x, y, z = st.q_wxyz.tolist()
-
         # --- attitude: eq. (1) with first-order tracking and rate limits -------------------
-        key = tuple(np.asarray(q_sp_wxyz, dtype=float).tolist())
         if key != self._sp_key:
             self._sp_key = key
-            self._sp_limited = tuple(limit_tilt(q_sp_wxyz, prm.tilt_max_rad).tolist())
+            self._sp_limited = tuple(limit_tilt(np.array(key), prm.tilt_max_rad).tolist())
         sw, sx, sy, sz = self._sp_limited
         # q_err = q^-1 ⊗ q_sp (body frame)
         ew = w * sw + x * sx + y * sy + z * sz
@@ -214,7 +286,13 @@ class Quadrotor:
             thrust = st.thrust_n + (t_cmd - st.thrust_n) * lag
         else:
             thrust = t_cmd
+        return (w, x, y, z), (wx, wy, wz), thrust
 
+    def _translate(self, dt_s: float, w: float, x: float, y: float, z: float, wx: float,
+                   wy: float, wz: float, thrust: float, f_ext_enu_n: np.ndarray | None,
+                   ground: Ground | None) -> QuadrotorState:
+        prm = self.params
+        st = self.state
         # --- translation: eq. (3), semi-implicit Euler on the new attitude and thrust -------
         m = prm.mass_kg
         a_t = thrust / m

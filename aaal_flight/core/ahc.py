@@ -67,7 +67,7 @@ N_O = 3  # order of the internal model per axis: constant + one harmonic
 class AHCConfig:
     """AHC parameters (docs/compensators.md §4 for how the defaults were chosen)."""
 
-    observer_pole_rad_s: float = field(default=2.0, metadata=bounds(0.1, 50.0))  # p of A_o
+    observer_pole_rad_s: float = field(default=0.5, metadata=bounds(0.1, 50.0))  # p of A_o
     omega_min_rad_s: float = field(default=0.2, metadata=bounds(0.0, 50.0))
     omega_max_rad_s: float = field(default=4.0, metadata=bounds(0.0, 50.0, lo_open=True))
     omega_init_rad_s: float = field(default=1.0, metadata=bounds(0.0, 50.0))
@@ -81,7 +81,7 @@ class AHCConfig:
     anti_windup: bool = True
     # The compensator's copy of the controller's γ_v = σ_M(k_v e_v): set these to the
     # controller's velocity.k_v_per_s and velocity.sat_m_s2.
-    k_v_model_per_s: tuple[float, float, float] = field(default=(3.0, 3.0, 3.0),
+    k_v_model_per_s: tuple[float, float, float] = field(default=(2.5, 2.5, 3.0),
                                                         metadata=positive())
     sat_v_model_m_s2: tuple[float, float, float] = field(default=(8.0, 8.0, 6.0),
                                                          metadata=positive())

@@ -25,11 +25,15 @@ from mocap.base.tomlconf import bounds, positive
 
 @dataclass(frozen=True)
 class VelocityLayerConfig:
-    """γ_v(e_v) = σ_M(K_v e_v), per axis (seed eq. 18)."""
+    """γ_v(e_v) = σ_M(K_v e_v), per axis (seed eq. 18), and the phase lead on the horizontal
+    command (aaal_flight/core/lead.py; ``lead_s = 0`` turns it off). Designed for the PX4
+    plant's margins: docs/control.md §10."""
 
-    k_v_per_s: tuple[float, float, float] = field(default=(3.0, 3.0, 3.0),
+    k_v_per_s: tuple[float, float, float] = field(default=(2.5, 2.5, 3.0),
                                                   metadata=positive())
     sat_m_s2: tuple[float, float, float] = field(default=(8.0, 8.0, 6.0), metadata=positive())
+    lead_s: float = field(default=0.2, metadata=bounds(0.0, 2.0))
+    lead_lag_s: float = field(default=0.05, metadata=bounds(0.005, 1.0))
 
 
 @dataclass(frozen=True)

@@ -22,6 +22,7 @@ import numpy as np
 from aaal_flight.core.attitude_planner import G_M_S2, limit_acceleration, plan_attitude
 from aaal_flight.core.config import ControllerConfig
 from aaal_flight.core.hybrid_logic import APPROACH, LANDED, SYNC, next_mode
+from aaal_flight.core.lead import PhaseLead
 from aaal_flight.core.position_layer import gamma_q
 from aaal_flight.core.types import (
     AttitudeThrustCommand,
@@ -99,6 +100,11 @@ class Controller:
         self._t_prev: float | None = None
         self._e_v_prev = np.zeros(3)
         self._excess_prev = np.zeros(3)
+        # the phase lead, on the compensation and on the feedback apart (the limiter keeps
+        # them apart): one filter state each
+        vel = cfg.velocity
+        self._lead_ff = PhaseLead(vel.lead_s, vel.lead_lag_s)
+        self._lead_fb = PhaseLead(vel.lead_s, vel.lead_lag_s)
         self._yaw: float | None = cfg.yaw_enu_rad if cfg.yaw_mode == "fixed" else None
         # camera-aware acquisition (visibility.py, docs/control.md §9)
         self._watching = cfg.acquisition.enabled
@@ -163,6 +169,7 @@ class Controller:
         u_v = target.v_enu_m_s - gam
         e_v = follower.v_enu_m_s - u_v
 
+        dt_lead = 0.0 if self._t_prev is None else min(t - self._t_prev, MAX_STEP_S)
         if self._t_prev is not None:
             # A stalled loop must not hand the compensators one huge explicit step (PO's
             # observer is unstable per step beyond 2/L): integrate at most max_step_s of it.
@@ -177,6 +184,8 @@ class Controller:
         if self._ff_accel:
             u_ff = u_ff + target.a_enu_m_s2
         u_fb = -(d_gam @ (e_v - gam)) - self.gamma_v(e_v)
+        u_ff = self._lead_ff.apply(dt_lead, u_ff)
+        u_fb = self._lead_fb.apply(dt_lead, u_fb)
         u_wanted = u_ff + u_fb
         u_a = limit_acceleration(u_ff, u_fb, cfg.vehicle)
         if self.q == SYNC and cfg.acquisition.enabled and cfg.acquisition.view_limit_in_sync:

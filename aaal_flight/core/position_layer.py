@@ -39,7 +39,7 @@ class PositionLayerConfig:
     v_sync_max_m_s: float = field(default=2.5, metadata=positive())
     v_approach_max_m_s: float = field(default=1.0, metadata=positive())
     w_sync_max_m_s: float = field(default=1.0, metadata=positive())
-    w_descent_max_m_s: float = field(default=0.7, metadata=bounds(0.05, 3.0))
+    w_descent_max_m_s: float = field(default=0.4, metadata=bounds(0.05, 3.0))
     h_sync_m: float = field(default=0.8, metadata=bounds(0.2, 10.0))
     h_aim_m: float = field(default=0.3, metadata=bounds(0.0, 2.0))
     r_touch_m: float = field(default=0.12, metadata=positive())

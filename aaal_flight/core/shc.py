@@ -54,13 +54,13 @@ class SHCConfig:
                                                                             lo_open=True))
     k_i_max_per_s2: float = field(default=2.0, metadata=bounds(0.0, 50.0))
     k_i_slope_per_s: float = field(default=2.0, metadata=bounds(0.0, 50.0))
-    k_c_max_per_s2: float = field(default=8.0, metadata=bounds(0.0, 100.0))
+    k_c_max_per_s2: float = field(default=3.0, metadata=bounds(0.0, 100.0))
     k_c_slope_per_s: float = field(default=4.0, metadata=bounds(0.0, 100.0))
-    k_omega_per_s: float = field(default=1.0, metadata=bounds(0.0, 20.0))  # K_ω of eq. (30)
+    k_omega_per_s: float = field(default=0.0, metadata=bounds(0.0, 20.0))  # K_ω of eq. (30)
     anti_windup: bool = True
     # The anti-windup copy of the velocity loop mirrors the controller's γ_v = σ_M(k_v e_v):
     # set these to the controller's k_v and σ_M level (velocity.k_v_per_s, velocity.sat_m_s2).
-    k_v_model_per_s: tuple[float, float, float] = field(default=(3.0, 3.0, 3.0),
+    k_v_model_per_s: tuple[float, float, float] = field(default=(2.5, 2.5, 3.0),
                                                         metadata=positive())
     sat_v_model_m_s2: tuple[float, float, float] = field(default=(8.0, 8.0, 6.0),
                                                          metadata=positive())

@@ -6,8 +6,10 @@ measurements when they arrive, and the controller runs at its own rate, its comm
 (zero-order hold) until the next tick. Deterministic for a given scenario and seed: every
 random number comes from one ``numpy.random.Generator`` made from the seed (or passed in).
 
-The follower's own state is given to the controller exactly (PX4's estimator is not modelled);
-the carrier is known only through the sensing model.
+The controller sees the follower's own state as PX4's EKF2 reports it over MAVLink: late and
+noisy (``follower.link``, :mod:`sim_stub.estimate`; its noise from a generator of its own, so
+the other random streams do not depend on it); the carrier is known only through the sensing
+model.
 """
 
 from __future__ import annotations
@@ -29,6 +31,7 @@ from aaal_flight.sim.success import Outcome
 from mocap.base.frames import tilt_rad
 from safety.supervisor import Supervisor
 from sim_stub.carrier import Carrier
+from sim_stub.estimate import StateEstimate
 from sim_stub.quadrotor import Ground, Quadrotor, QuadrotorState
 from sim_stub.wind import Wind, wind_force_enu_n
 
@@ -134,6 +137,8 @@ def run_landing(scn: ScenarioConfig, rng: np.random.Generator | None = None,
               else np.array(scn.carrier.center_enu_m))
     p_start = origin + np.array(scn.start.offset_enu_m)
     quad = Quadrotor(prm, QuadrotorState.hovering(prm, p_start, scn.start.yaw_rad))
+    est = StateEstimate(prm.link, np.random.default_rng((scn.seed, 0x0E4F)))
+    est.push(0.0, quad.state.p_enu_m, quad.state.v_enu_m_s, quad.state.q_wxyz)
     wind = Wind(scn.wind, rng)
     sensing = make_sensing(scn, rng)
     loop = ClosedLoop(Controller(scn.controller),
@@ -186,7 +191,7 @@ def run_landing(scn: ScenarioConfig, rng: np.random.Generator | None = None,
             if float(rel @ rel) > fence2:
                 outcome = Outcome.GEOFENCE
                 break
-            fs = FollowerState(t, st.p_enu_m.copy(), st.v_enu_m_s.copy(), st.q_wxyz.copy())
+            fs = FollowerState(t, *est.read(t))
             # the closed-loop tick, as in flight (aaal_flight.loop)
             res = loop.step(sim_tick_input(fs, delivered, t_pose, sensing))
             delivered = []
@@ -236,6 +241,7 @@ def run_landing(scn: ScenarioConfig, rng: np.random.Generator | None = None,
                  else None)
         st = quad.step(dt, sp.q_wxyz, sp.thrust_norm, f_ext, ground)
         k += 1
+        est.push(k * dt, st.p_enu_m, st.v_enu_m_s, st.q_wxyz)
 
         _, qx, qy, _ = st.q_wxyz.tolist()
         tilt = math.acos(max(-1.0, min(1.0, 1.0 - 2.0 * (qx * qx + qy * qy))))

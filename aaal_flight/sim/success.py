@@ -5,7 +5,9 @@ time from the fixed start, and at that moment the true planar error between foll
 centre is at most :data:`PLANAR_ERROR_MAX_M` and the closing speed (follower's vertical speed
 relative to the pad, downwards) is at most :data:`CLOSING_SPEED_MAX_M_S`; with no abort on the
 way (floor, carrier body, geofence, non-finite command) and the true tilt never beyond the
-vehicle's limit (plus :data:`TILT_MARGIN_DEG` for the numerical settling of the attitude loop).
+vehicle's limit (plus :data:`TILT_MARGIN_DEG`: PX4's attitude loop follows a setpoint that moves
+along the tilt limit with up to about a degree of error — the limit is the command's, as
+PX4's ``MPC_TILTMAX_AIR`` is).
 """
 
 from __future__ import annotations
@@ -15,7 +17,7 @@ from enum import Enum
 TIMEOUT_S = 60.0
 PLANAR_ERROR_MAX_M = 0.15  # the benchmark pad's usable radius, whatever the logic's r_m
 CLOSING_SPEED_MAX_M_S = 1.0
-TILT_MARGIN_DEG = 0.5
+TILT_MARGIN_DEG = 1.5
 GEOFENCE_M = 15.0  # follower farther than this from the pad: the supervisor would abort
 
 

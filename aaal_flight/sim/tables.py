@@ -38,12 +38,14 @@ class TableRow:
 
 
 # Camera-aware acquisition (docs/control.md §9): watch, view limit (in synchronization too),
-# heading on the wide image axis, fast ω start of the harmonic model, its feed-forward led by
-# half the attitude time constant, a converged estimate may carry 0.8 s.
+# heading on the wide image axis, fast ω start of the harmonic model, a converged estimate may
+# carry 0.8 s. The harmonic feed-forward is not led by the estimator (lead_s = 0): the
+# velocity layer's phase lead now leads every command past the PX4 attitude loop (§10);
+# leading it twice over-leads (measured: 2.2 rad/s times out with lead_s 0.05 or 0.12).
 ACQUISITION = ("controller.acquisition.enabled=true", "controller.acquisition.yaw_align=true",
                "controller.acquisition.view_limit_in_sync=true",
                "controller.estimator.harmonic.omega_fast_start=true",
-               "controller.estimator.harmonic.lead_s=0.05",
+               "controller.estimator.harmonic.lead_s=0.0",
                "controller.logic.max_meas_age_s=0.8")
 
 

@@ -1,4 +1,6 @@
-"""Physics checks of the follower plant: eqs. (1)–(3) with PX4-like attitude and thrust response."""
+"""Physics checks of the follower plant's translation, thrust and contact, eqs. (1)–(3), on the
+first-order attitude model (exact closed forms to check against); the PX4 attitude model is
+tests/sim_stub/test_px4_plant.py."""
 
 import math
 
@@ -6,6 +8,7 @@ import numpy as np
 import pytest
 
 from mocap.base.frames import quat_from_yaw, quat_multiply, quat_to_rotmat, tilt_rad
+from sim_stub.estimate import LinkParams
 from sim_stub.quadrotor import (
     Ground,
     Quadrotor,
@@ -15,6 +18,11 @@ from sim_stub.quadrotor import (
 )
 
 DT = 0.002
+
+
+def FirstOrder(**kw) -> QuadrotorParams:  # noqa: N802 - reads as the params class it makes
+    """The first-order attitude model with the setpoint applied at once."""
+    return QuadrotorParams(model="first_order", link=LinkParams(setpoint_delay_s=0.0), **kw)
 LEVEL = np.array([1.0, 0.0, 0.0, 0.0])
 
 
@@ -30,7 +38,7 @@ def run(quad, seconds, q_sp, thrust_norm, **kw):
 
 
 def test_that_hover_thrust_holds_position_and_attitude():
-    prm = QuadrotorParams()
+    prm = FirstOrder()
     quad = Quadrotor(prm, QuadrotorState.hovering(prm, np.array([1.0, 2.0, 3.0])))
     st = run(quad, 5.0, LEVEL, prm.hover_thrust_norm)
     np.testing.assert_allclose(st.p_enu_m, [1.0, 2.0, 3.0], atol=1e-9)
@@ -40,14 +48,14 @@ def test_that_hover_thrust_holds_position_and_attitude():
 
 @pytest.mark.parametrize("hover, mass", [(0.3, 0.8), (0.5, 1.0), (0.7, 2.5)])
 def test_that_hover_thrust_parameter_sets_the_thrust_slope(hover, mass):
-    prm = QuadrotorParams(mass_kg=mass, hover_thrust_norm=hover, thrust_to_weight=1.0 / hover)
+    prm = FirstOrder(mass_kg=mass, hover_thrust_norm=hover, thrust_to_weight=1.0 / hover)
     quad = Quadrotor(prm, QuadrotorState.hovering(prm, np.array([0.0, 0.0, 10.0])))
     st = run(quad, 2.0, LEVEL, hover)
     assert abs(st.v_enu_m_s[2]) < 1e-9 and st.p_enu_m[2] == pytest.approx(10.0)
 
 
 def test_that_zero_thrust_is_free_fall():
-    prm = QuadrotorParams(drag_per_s=0.0, thrust_tau_s=0.0)
+    prm = FirstOrder(drag_per_s=0.0, thrust_tau_s=0.0)
     quad = Quadrotor(prm, QuadrotorState.hovering(prm, np.array([0.0, 0.0, 100.0])))
     t = 2.0
     st = run(quad, t, LEVEL, 0.0)
@@ -57,7 +65,7 @@ def test_that_zero_thrust_is_free_fall():
 
 
 def test_that_drag_gives_the_terminal_speed_of_free_fall():
-    prm = QuadrotorParams(drag_per_s=0.5, thrust_tau_s=0.0)
+    prm = FirstOrder(drag_per_s=0.5, thrust_tau_s=0.0)
     quad = Quadrotor(prm, QuadrotorState.hovering(prm, np.array([0.0, 0.0, 1000.0])))
     st = run(quad, 20.0, LEVEL, 0.0)
     assert st.v_enu_m_s[2] == pytest.approx(-prm.g_m_s2 / 0.5, rel=1e-3)
@@ -65,7 +73,7 @@ def test_that_drag_gives_the_terminal_speed_of_free_fall():
 
 @pytest.mark.parametrize("tilt_deg, yaw_deg", [(10.0, 0.0), (30.0, 45.0), (45.0, -120.0)])
 def test_that_a_held_tilt_gives_the_expected_acceleration(tilt_deg, yaw_deg):
-    prm = QuadrotorParams(drag_per_s=0.0)
+    prm = FirstOrder(drag_per_s=0.0)
     th = math.radians(tilt_deg)
     # pitch about body y (nose down tilts thrust towards +x body), then yaw
     q_sp = quat_multiply(quat_from_yaw(math.radians(yaw_deg)), q_axis_angle([0, 1, 0], th))
@@ -82,7 +90,7 @@ def test_that_a_held_tilt_gives_the_expected_acceleration(tilt_deg, yaw_deg):
 
 
 def test_that_attitude_settles_with_its_time_constant():
-    prm = QuadrotorParams(rate_max_rad_s=100.0)  # a small step stays below the rate limit
+    prm = FirstOrder(rate_max_rad_s=100.0)  # a small step stays below the rate limit
     step = math.radians(10.0)
     q_sp = q_axis_angle([1, 0, 0], step)
     quad = Quadrotor(prm)
@@ -94,7 +102,7 @@ def test_that_attitude_settles_with_its_time_constant():
 
 
 def test_that_body_rates_are_limited():
-    prm = QuadrotorParams()
+    prm = FirstOrder()
     quad = Quadrotor(prm)
     quad.step(DT, q_axis_angle([1, 0, 0], math.radians(45.0)), prm.hover_thrust_norm)
     assert quad.state.omega_flu_rad_s[0] == pytest.approx(prm.rate_max_rad_s)
@@ -103,7 +111,7 @@ def test_that_body_rates_are_limited():
 
 
 def test_that_setpoints_beyond_the_tilt_limit_are_limited_keeping_heading():
-    prm = QuadrotorParams()
+    prm = FirstOrder()
     yaw = math.radians(30.0)
     q_sp = quat_multiply(quat_from_yaw(yaw), q_axis_angle([1, 1, 0], math.radians(80.0)))
     q_lim = limit_tilt(q_sp, prm.tilt_max_rad)
@@ -118,7 +126,7 @@ def test_that_setpoints_beyond_the_tilt_limit_are_limited_keeping_heading():
 
 
 def test_that_thrust_is_capped_by_thrust_to_weight_and_lags():
-    prm = QuadrotorParams()
+    prm = FirstOrder()
     quad = Quadrotor(prm)
     quad.step(DT, LEVEL, 1.0)
     hover = prm.mass_kg * prm.g_m_s2
@@ -126,19 +134,19 @@ def test_that_thrust_is_capped_by_thrust_to_weight_and_lags():
     st = run(quad, 0.5, LEVEL, 1.0)
     assert st.thrust_n == pytest.approx(prm.thrust_max_n, rel=1e-6)
     assert prm.thrust_n_of_norm(1.0) == pytest.approx(2.0 * hover)
-    low_cap = QuadrotorParams(thrust_to_weight=1.5)
+    low_cap = FirstOrder(thrust_to_weight=1.5)
     assert low_cap.thrust_n_of_norm(1.0) == pytest.approx(1.5 * hover)
 
 
 def test_that_external_force_accelerates_the_vehicle():
-    prm = QuadrotorParams(drag_per_s=0.0, mass_kg=2.0)
+    prm = FirstOrder(drag_per_s=0.0, mass_kg=2.0)
     quad = Quadrotor(prm, QuadrotorState.hovering(prm, np.array([0.0, 0.0, 5.0])))
     st = run(quad, 1.0, LEVEL, prm.hover_thrust_norm, f_ext_enu_n=np.array([1.0, -2.0, 0.0]))
     np.testing.assert_allclose(st.v_enu_m_s, [0.5, -1.0, 0.0], atol=1e-9)
 
 
 def test_that_the_vehicle_rests_on_the_floor_and_reports_touchdown():
-    prm = QuadrotorParams(drag_per_s=0.0, thrust_tau_s=0.0)
+    prm = FirstOrder(drag_per_s=0.0, thrust_tau_s=0.0)
     quad = Quadrotor(prm, QuadrotorState.hovering(prm, np.array([0.0, 0.0, 0.5])))
     quad.state.v_enu_m_s[:] = [0.0, 0.0, -0.5]
     st = run(quad, 2.0, LEVEL, 0.3, ground=Ground(0.0))
@@ -152,7 +160,7 @@ def test_that_the_vehicle_rests_on_the_floor_and_reports_touchdown():
 
 
 def test_that_the_vehicle_rides_a_moving_pad_without_sinking():
-    prm = QuadrotorParams()
+    prm = FirstOrder()
     quad = Quadrotor(prm, QuadrotorState.hovering(prm, np.array([0.0, 0.0, 1.0])))
     v_pad = np.array([1.0, 0.5, 0.0])
     for _ in range(1000):
@@ -165,7 +173,7 @@ def test_that_the_vehicle_rides_a_moving_pad_without_sinking():
 
 
 def test_that_thrust_above_weight_lifts_off_the_ground():
-    prm = QuadrotorParams()
+    prm = FirstOrder()
     quad = Quadrotor(prm, QuadrotorState.hovering(prm))
     run(quad, 0.5, LEVEL, 0.2, ground=Ground(0.0))
     assert quad.state.on_ground
@@ -175,4 +183,4 @@ def test_that_thrust_above_weight_lifts_off_the_ground():
 
 def test_that_a_non_positive_step_is_refused():
     with pytest.raises(ValueError, match="dt_s"):
-        Quadrotor(QuadrotorParams()).step(0.0, LEVEL, 0.5)
+        Quadrotor(FirstOrder()).step(0.0, LEVEL, 0.5)

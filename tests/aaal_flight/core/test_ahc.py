@@ -17,6 +17,10 @@ from tests.aaal_flight.core.compensator_loop import disturbance, simulate
 from tests.conftest import examples
 
 ZERO3 = np.zeros(3)
+# The algorithm's reference design on the simple loop of compensator_loop (k_v 3, p 2:
+# docs/compensators.md §4); the shipped gains are designed for the PX4 plant (docs/control.md
+# §10) and are checked on it by the closed-loop tests.
+REF = {"observer_pole_rad_s": 2.0, "k_v_model_per_s": (3.0, 3.0, 3.0)}
 T_END_S = 60.0
 # Convergence criterion: RMS of e_v over the last 10 s ≤ 1 % of the amplitude and ≤ ¼ of the
 # RMS over the first 10 s. Command bound: peak |â_d| ≤ 2.5 (A + |c|).
@@ -40,7 +44,7 @@ def test_that_the_sylvester_solution_gives_the_closed_form_theta(p, omega):
 
 
 def test_that_one_step_of_eta_equals_the_matrix_exponential_with_zero_order_hold():
-    cfg = AHCConfig(k_c_per_s2=0.0, anti_windup=False)  # θ̂ frozen: η is a linear system
+    cfg = AHCConfig(**REF, k_c_per_s2=0.0, anti_windup=False)  # θ̂ frozen: η is a linear system
     a_o, b_o = observer_pair(cfg.observer_pole_rad_s)
     rng = np.random.default_rng(5)
     comp = AHC(cfg)
@@ -64,7 +68,7 @@ def test_that_one_step_of_eta_equals_the_matrix_exponential_with_zero_order_hold
 
 
 def _check_convergence(omega, amp, const, phase, tau_s, k_v_per_s=3.0):
-    comp = AHC(AHCConfig())
+    comp = AHC(AHCConfig(**REF))
     dist = disturbance(const=const, amp=amp, omega=omega, phase=phase)
     run = simulate(comp, dist, T_END_S, tau_s=tau_s, k_v_per_s=k_v_per_s)
     amp = np.asarray(amp, dtype=float)
@@ -130,7 +134,7 @@ def test_that_a_controller_gain_other_than_the_modelled_one_still_converges(k_v_
 def test_that_a_large_initial_error_does_not_kick_the_command():
     # The follower starts 2 m/s off its velocity reference with no disturbance: the model must
     # not read that error as one (η = 0 would give â_d = θ₂ ẽ_v = 3p · 2 = 12 m/s² at once).
-    comp = AHC(AHCConfig())
+    comp = AHC(AHCConfig(**REF))
     e = np.full(3, 2.0)
     peak = 0.0
     e_prev = e
@@ -147,7 +151,7 @@ def test_that_a_large_initial_error_does_not_kick_the_command():
 
 def test_that_a_constant_disturbance_is_integrated_out():
     const = np.array([0.8, -0.5, 1.2])
-    run = simulate(AHC(AHCConfig()), disturbance(const=const), 30.0)
+    run = simulate(AHC(AHCConfig(**REF)), disturbance(const=const), 30.0)
     assert run.peak(0.0, 2.0).min() > 0.01
     assert run.peak(20.0, 30.0).max() <= 1e-3 * np.abs(const).max()
     np.testing.assert_allclose(run.a_d_hat[-1], const, atol=1e-3)
@@ -159,7 +163,7 @@ def test_that_a_constant_disturbance_is_integrated_out():
                                 st.lists(st.floats(-50.0, 50.0), min_size=3, max_size=3)),
                       min_size=1, max_size=60))
 def test_that_theta_hat_stays_in_its_box_under_adversarial_inputs(steps):
-    comp = AHC(AHCConfig())
+    comp = AHC(AHCConfig(**REF))
     lo, hi = comp._theta_lo, comp._theta_hi
     for dt, e, x in steps:
         e = np.array(e)
@@ -174,7 +178,7 @@ def test_that_theta_hat_stays_in_its_box_under_adversarial_inputs(steps):
 
 def _saturating_run(anti_windup: bool, low_limit_m_s2: float = 1.0):
     dist = disturbance(const=[0.5, 0.0, 0.3], amp=2.0, omega=[0.8, 1.5, 2.5], phase=[0, 1, 2])
-    comp = AHC(AHCConfig(anti_windup=anti_windup))
+    comp = AHC(AHCConfig(**REF, anti_windup=anti_windup))
     # The tilt limiter clamps the command to ±1 m/s² for 4 s, while the IM is still learning.
     return simulate(comp, dist, 70.0,
                     u_max=lambda t: low_limit_m_s2 if 30.0 <= t < 34.0 else 11.7)
@@ -196,7 +200,7 @@ def test_that_without_anti_windup_the_same_saturation_is_much_worse():
 
 
 def test_that_reset_returns_to_the_initial_state():
-    comp = AHC(AHCConfig())
+    comp = AHC(AHCConfig(**REF))
     theta0 = comp.theta_hat.copy()
     for _ in range(100):
         comp.advance(0.01, np.full(3, 0.2), np.full(3, 0.5))

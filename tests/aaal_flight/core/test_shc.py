@@ -13,12 +13,16 @@ from mocap.base.tomlconf import ConfigError, build
 from tests.aaal_flight.core.compensator_loop import disturbance, simulate
 
 ZERO3 = np.zeros(3)
+# The algorithm's reference gains on the simple loop of compensator_loop (k_v 3:
+# docs/compensators.md §2); the shipped gains are designed for the PX4 plant (docs/control.md
+# §10) and are checked on it by the closed-loop tests.
+REF = {"k_c_max_per_s2": 8.0, "k_omega_per_s": 1.0, "k_v_model_per_s": (3.0, 3.0, 3.0)}
 
 
 @pytest.mark.parametrize("omega", [0.3, 1.0, 3.0])
 @pytest.mark.parametrize("jitter", [0.0, 0.5])
 def test_that_a_free_oscillator_keeps_its_amplitude_and_phase_over_60_s(omega, jitter):
-    comp = SHC(SHCConfig(omegas_rad_s=(omega,)))
+    comp = SHC(SHCConfig(**REF, omegas_rad_s=(omega,)))
     comp.x_c[1, :] = 1.0  # the oscillator's first component, every axis
     rng = np.random.default_rng(7)
     t = 0.0
@@ -64,7 +68,7 @@ def test_that_one_step_equals_the_matrix_exponential_with_zero_order_hold():
 def test_that_a_known_harmonic_leaves_under_one_percent_after_six_periods(omega, tau_s):
     amp = 2.0
     period = 2 * math.pi / omega
-    run = simulate(SHC(SHCConfig(omegas_rad_s=(omega,))),
+    run = simulate(SHC(SHCConfig(**REF, omegas_rad_s=(omega,))),
                    disturbance(const=[0.0, 0.0, 0.5], amp=amp, omega=omega, phase=[0, 1, 2]),
                    8 * period, tau_s=tau_s)
     first = run.peak(0.0, period).max()
@@ -76,7 +80,7 @@ def test_that_a_known_harmonic_leaves_under_one_percent_after_six_periods(omega,
 def test_that_two_known_harmonics_are_rejected_together():
     omegas = (1.0, 2.0)
     dist = disturbance(amp=[1.5, 1.0, 0.0], omega=[1.0, 2.0, 1.0], phase=[0.3, 0.0, 0.0])
-    run = simulate(SHC(SHCConfig(omegas_rad_s=omegas)), dist, 60.0, tau_s=0.1)
+    run = simulate(SHC(SHCConfig(**REF, omegas_rad_s=omegas)), dist, 60.0, tau_s=0.1)
     assert run.peak(0.0, 10.0)[:2].min() > 0.05
     assert run.peak(45.0, 60.0).max() <= 0.01 * 1.0
 
@@ -84,7 +88,7 @@ def test_that_two_known_harmonics_are_rejected_together():
 @pytest.mark.parametrize("omegas", [(), (1.0,)])
 def test_that_a_constant_disturbance_is_integrated_out(omegas):
     const = np.array([0.8, -0.5, 1.2])  # wind and hover-thrust mismatch
-    run = simulate(SHC(SHCConfig(omegas_rad_s=omegas)), disturbance(const=const), 40.0)
+    run = simulate(SHC(SHCConfig(**REF, omegas_rad_s=omegas)), disturbance(const=const), 40.0)
     assert run.peak(0.0, 2.0).min() > 0.05
     assert run.peak(30.0, 40.0).max() <= 1e-3 * np.abs(const).max()
     np.testing.assert_allclose(run.a_d_hat[-1], const, atol=1e-3)
@@ -92,7 +96,7 @@ def test_that_a_constant_disturbance_is_integrated_out(omegas):
 
 def _saturating_run(anti_windup: bool, low_limit_m_s2: float = 1.0):
     dist = disturbance(const=[0.5, 0.0, 0.3], amp=4.0, omega=1.0, phase=[0, 1, 2])
-    comp = SHC(SHCConfig(omegas_rad_s=(1.0,), anti_windup=anti_windup))
+    comp = SHC(SHCConfig(**REF, omegas_rad_s=(1.0,), anti_windup=anti_windup))
     # The tilt limiter clamps the command to ±1 m/s² for 4 s (far below the 4.5 m/s² needed).
     run = simulate(comp, dist, 70.0,
                    u_max=lambda t: low_limit_m_s2 if 20.0 <= t < 24.0 else 11.7,
@@ -118,7 +122,7 @@ def test_that_without_anti_windup_the_same_saturation_is_worse():
 
 
 def test_that_reset_returns_to_zero():
-    comp = SHC(SHCConfig())
+    comp = SHC(SHCConfig(**REF))
     for _ in range(50):
         comp.advance(0.01, np.ones(3), np.full(3, 0.5))
     assert np.abs(comp.estimate(np.ones(3))).max() > 0.0
@@ -128,7 +132,7 @@ def test_that_reset_returns_to_zero():
 
 
 def test_that_state_names_the_internal_model():
-    comp = SHC(SHCConfig(omegas_rad_s=(1.0, 2.0)))
+    comp = SHC(SHCConfig(**REF, omegas_rad_s=(1.0, 2.0)))
     st = comp.state()
     assert st["x_c"].shape == (5, 3) and st["e_aw"].shape == (3,)
     np.testing.assert_array_equal(st["a_d_hat"], ZERO3)  # before any estimate

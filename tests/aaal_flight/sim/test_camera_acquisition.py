@@ -44,4 +44,4 @@ def test_that_the_row_settings_are_the_kinds_then_the_overrides():
     s = row.settings()
     assert s[:2] == ('controller.estimator.kind="harmonic"', 'controller.compensator.kind="shc"')
     assert "controller.acquisition.view_limit_in_sync=true" in s
-    assert "controller.estimator.harmonic.lead_s=0.05" in s
+    assert "controller.estimator.harmonic.lead_s=0.0" in s  # the velocity layer leads (§10)

@@ -31,13 +31,27 @@ def assert_landed(res):
     assert res.max_tilt_deg <= 50.5
 
 
+PERFECT_EKF = ["follower.link.ekf_lag_s=0.0", "follower.link.ekf_noise_p_m=0.0",
+               "follower.link.ekf_noise_v_m_s=0.0"]
+
+
 def test_that_a_landing_with_ideal_sensing_succeeds():
-    res = run_landing(load_scenario(QUICK), record=True)
+    res = run_landing(load_scenario(QUICK, PERFECT_EKF), record=True)
     assert_landed(res)
     tr = res.trace.arrays()
-    # the logic went through approach to landed, and the true error matches the controller's
+    # the logic went through approach to landed, and with a perfect EKF the true error is
+    # the controller's
     assert tr["q"][0] == 0 and tr["q"][-1] == 2 and 1 in tr["q"]
     np.testing.assert_allclose(tr["e_p_true"][-1], tr["e_p_est"][-1], atol=1e-9)
+
+
+def test_that_the_controller_sees_the_follower_through_the_ekf_lag_and_noise():
+    res = run_landing(load_scenario(QUICK, ["follower.link.ekf_lag_s=0.03"]), record=True)
+    assert_landed(res)
+    tr = res.trace.arrays()
+    gap = np.linalg.norm(tr["e_p_true"] - tr["e_p_est"], axis=1)
+    assert gap.max() > 0.01  # 30 ms behind a follower moving at up to ~2 m/s
+    assert gap.max() < 0.2
 
 
 def test_that_a_landing_with_mocap_sensing_succeeds_and_is_deterministic():
