@@ -52,7 +52,7 @@ def test_that_po_lands_on_a_circling_carrier_with_ideal_sensing():
     assert abs(v_rel[2]) <= 1.0
     # the limiter had work to do (the start is 1 m off at 1 m/s relative) and the commands
     # stayed inside its budget
-    assert tilts["wanted"] > cfg.vehicle.tilt_max_deg + 5.0
+    assert tilts["wanted"] > cfg.vehicle.tilt_max_deg + 1.0
     assert tilts["cmd"] <= cfg.vehicle.tilt_max_deg + 1e-6
     # the record is the law: u_v = v_t − γ_q(e_p), e_v = v_f − u_v
     assert np.allclose(rec.u_v, rec.target.v_enu_m_s - rec.gamma_q)

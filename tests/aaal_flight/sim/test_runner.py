@@ -72,7 +72,8 @@ def test_that_a_carrier_faster_than_the_vehicle_can_follow_is_not_landed():
     # ω_phys = sqrt(g tan 50° / 1 m) = 3.42 rad/s: at 4.5 rad/s no controller can keep up
     res = run_landing(load_scenario(QUICK, ["carrier.omega_rad_s=4.5", "carrier.ramp_s=0.5"]))
     assert not res.landed and res.landing_time_s is None
-    assert res.outcome in (Outcome.TIMEOUT, Outcome.OFF_CENTER, Outcome.GEOFENCE)
+    # (TILT too: on the PX4 plant the attitude overshoots a limit-riding setpoint)
+    assert res.outcome in (Outcome.TIMEOUT, Outcome.OFF_CENTER, Outcome.GEOFENCE, Outcome.TILT)
 
 
 def test_that_the_follower_falling_onto_the_floor_is_a_crash():
