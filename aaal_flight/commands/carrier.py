@@ -26,6 +26,9 @@ def register(subparsers) -> None:
                     "(exit 1). Positions are arena ENU metres, the PX4 local frame.")
     p.add_argument("--connect", default="udpin://0.0.0.0:14541",
                    help="MAVSDK connection URL (default udpin://0.0.0.0:14541, the carrier's)")
+    p.add_argument("--system-id", type=int, default=2,
+                   help="the carrier's MAVLink system id (its MAV_SYS_ID; default 2, the stub "
+                        "world's carrier): the link takes no other autopilot")
     p.add_argument("--trajectory", choices=sorted(KINDS), default="circle")
     p.add_argument("--radius-m", type=float, default=1.0,
                    help="circle radius / figure-eight half-width (default 1)")
@@ -162,7 +165,8 @@ async def _fly(args, traj, cfg, ground):
         def on_event(kind: str, text: str) -> None:
             ground.publish_event(kind, text)
     try:
-        return await fly_carrier(VehicleLinkConfig(url=args.connect), traj, cfg,
+        return await fly_carrier(VehicleLinkConfig(url=args.connect, system_id=args.system_id),
+                                 traj, cfg,
                                  duration_s=args.duration_s, signals=signals,
                                  on_state=on_state, on_event=on_event)
     finally:

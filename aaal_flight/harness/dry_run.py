@@ -51,8 +51,11 @@ from aaal_flight.follower.config import FlightConfig, load_flight_config
 from aaal_flight.resources import shipped
 from mocap.base.ports import free_tcp_port, free_udp_port
 from mocap.scene.trajectory import Carrier, CarrierConfig
+from sim_stub.vehicle_config import default_configs
 
 DEFAULT_CONFIG = shipped("config", "dry_run")
+# the stub world's carrier answers as this MAVLink system (the link takes no other)
+CARRIER_SYSTEM_ID = default_configs(2)[1].system_id
 
 
 class DryRunError(RuntimeError):
@@ -308,7 +311,8 @@ async def dry_run(opts: DryRunOptions, progress: Callable[[str], None] = lambda 
                 or not np.isfinite(app.link.telemetry.p_enu_m[2]):
             await asyncio.sleep(0.05)
         carrier_task = asyncio.create_task(fly_carrier(
-            VehicleLinkConfig(url=f"udpin://0.0.0.0:{carrier_app_port}"), traj,
+            VehicleLinkConfig(url=f"udpin://0.0.0.0:{carrier_app_port}",
+                              system_id=CARRIER_SYSTEM_ID), traj,
             CarrierFlightConfig(), duration_s=opts.timeout_s, signals=signals,
             on_event=on_carrier_event), name="carrier-flight")
 

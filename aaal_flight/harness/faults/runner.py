@@ -164,6 +164,7 @@ class RowFlight:
         """The child's JSON lines: the start gate, its q changes, a self-injection, the result."""
         from aaal_flight.carrier.flight import fly_carrier
         from aaal_flight.edges.vehicle_link import VehicleLinkConfig
+        from sim_stub.vehicle_config import default_configs  # the carrier's system id
 
         assert self.child is not None and self.child.stdout is not None
         while True:
@@ -177,7 +178,8 @@ class RowFlight:
             self.child_lines.append(d)
             if d.get("phase") == "gate" and self.carrier_task is None:
                 self.carrier_task = asyncio.create_task(fly_carrier(
-                    VehicleLinkConfig(url=f"udpin://0.0.0.0:{self.carrier_url_port}"),
+                    VehicleLinkConfig(url=f"udpin://0.0.0.0:{self.carrier_url_port}",
+                                      system_id=default_configs(2)[1].system_id),
                     self.traj, self.carrier_cfg, duration_s=self.mopts.row_timeout_s,
                     signals=self.signals,
                     on_event=lambda k, _t: self.events.setdefault(k, time.monotonic())))

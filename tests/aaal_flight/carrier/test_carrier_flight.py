@@ -40,6 +40,11 @@ def _carrier_configs(**overrides) -> list[StubVehicleConfig]:
     return out
 
 
+def link_to(carrier) -> VehicleLinkConfig:
+    """The link to the stub's carrier: its URL and the system id it answers as."""
+    return VehicleLinkConfig(url=carrier.mavsdk_url, system_id=carrier.cfg.system_id)
+
+
 async def _sample_truth(vehicle, out: list, period_s: float = 0.02) -> None:
     while True:
         out.append((time.monotonic(), vehicle.sim.state.p_enu_m.copy()))
@@ -62,7 +67,7 @@ async def test_that_the_flown_circle_matches_the_commanded_one(omega, end_by):
             if kind == "flying" and end_by == "land command":
                 loop.call_later(fly_s, signals.land.set)
 
-        res = await fly_carrier(VehicleLinkConfig(url=carrier.mavsdk_url), traj, FLIGHT,
+        res = await fly_carrier(link_to(carrier), traj, FLIGHT,
                                 duration_s=None if end_by == "land command" else fly_s,
                                 signals=signals, on_event=on_event)
         sampler.cancel()
@@ -104,7 +109,7 @@ async def test_that_an_abort_stops_the_carrier_into_hold():
             if kind == "flying":
                 loop.call_later(1.0, signals.request_abort, "operator abort (test)")
 
-        res = await fly_carrier(VehicleLinkConfig(url=carrier.mavsdk_url), CIRCLE, FLIGHT,
+        res = await fly_carrier(link_to(carrier), CIRCLE, FLIGHT,
                                 duration_s=30.0, signals=signals, on_event=on_event)
         assert res.outcome == "aborted" and res.reason == "operator abort (test)"
         assert carrier.sim.mode is FlightMode.HOLD
@@ -119,7 +124,7 @@ async def test_that_an_abort_stops_the_carrier_into_hold():
 async def test_that_a_trajectory_outside_the_fence_is_refused_without_connecting():
     async with running_stub(vehicles=2, gps=True) as world:
         carrier = world.vehicle("carrier")
-        res = await fly_carrier(VehicleLinkConfig(url=carrier.mavsdk_url),
+        res = await fly_carrier(link_to(carrier),
                                 replace(CIRCLE, radius_m=2.9), FLIGHT)
         assert res.outcome == "refused" and any("fence" in p for p in res.problems)
         assert not carrier.recorder.commands and not carrier.sim.armed
@@ -132,7 +137,7 @@ async def test_that_the_vehicle_tilt_limit_refuses_omega_before_arming():
     fast = replace(CIRCLE, omega_rad_s=2.0)
     async with running_stub(cfgs, gps=True) as world:
         carrier = world.vehicle("carrier")
-        res = await fly_carrier(VehicleLinkConfig(url=carrier.mavsdk_url), fast, flight)
+        res = await fly_carrier(link_to(carrier), fast, flight)
         assert res.outcome == "refused", res
         assert any("ω_max" in p and "20°" in p for p in res.problems)
         assert not any(c.fields["command"] == MAV_CMD_COMPONENT_ARM_DISARM

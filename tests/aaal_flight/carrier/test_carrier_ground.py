@@ -30,7 +30,8 @@ async def test_that_the_operator_starts_and_aborts_the_carrier(broker: Broker): 
     ground = GroundLink(broker.link_config(telemetry_rate_hz=20.0))
     async with running_stub(vehicles=2, gps=True) as world, operator(broker) as op:
         carrier = world.vehicle("carrier")
-        args = argparse.Namespace(connect=carrier.mavsdk_url, wait_start=True, duration_s=30.0)
+        args = argparse.Namespace(connect=carrier.mavsdk_url, system_id=carrier.cfg.system_id,
+                                  wait_start=True, duration_s=30.0)
         flight = asyncio.create_task(_fly(args, CIRCLE, CarrierFlightConfig(), ground))
         ready = await op.wait_for("event", lambda d: d["kind"] == "ready", timeout_s=20.0)
         # waiting at the start point: not moving along the circle before the start event
