@@ -217,12 +217,15 @@ def test_that_the_bridge_streams_from_a_natnet_server_over_udp_end_to_end() -> N
     assert fol.publisher_id == s.msg.publisher_id and fol.published > 100
 
 
-def test_that_a_server_of_an_unsupported_version_stops_the_bridge() -> None:
+def test_that_a_server_of_an_unsupported_version_stops_the_bridge(tmp_path) -> None:
     z_port = free_tcp_port()
     session = open_session(loopback_config(listen_port=z_port))
-    with NatNetServerSim(version=(2, 10, 0, 0)) as sim:
-        r = subprocess.run(_bridge_cmd(z_port, sim.port, "--idle-timeout-s", "5"),
-                           capture_output=True, text=True, timeout=30)
+    cfg = tmp_path / "natnet.toml"
+    cfg.write_text('bridge_name = "motive"\n')
+    with NatNetServerSim(version=(2, 10, 0, 0)) as sim:  # through the aaal command
+        cmd = _bridge_cmd(z_port, sim.port, "--idle-timeout-s", "5")
+        cmd[1:3] = ["-m", "aaal_flight", "mocap-bridge", "natnet", str(cfg)]
+        r = subprocess.run(cmd, capture_output=True, text=True, timeout=30)
     session.close()
     assert r.returncode == 1
     assert "not supported" in json.loads(r.stdout.strip().splitlines()[-1])["refused"]
