@@ -187,3 +187,15 @@ def test_that_a_bad_ros2_config_is_refused_with_its_key(tmp_path) -> None:
     r = subprocess.run([sys.executable, "-m", "aaal_flight", "mocap-bridge", "ros2", str(cfg)],
                        capture_output=True, text=True, timeout=30)
     assert r.returncode == 2 and "ros2.toml" in r.stderr and "two topics" in r.stderr
+
+
+def test_that_the_command_prints_its_status_line_while_running(tmp_path) -> None:
+    port = free_tcp_port()
+    cfg = tmp_path / "ros2.toml"
+    cfg.write_text('status_period_s = 0.2\n[ros2]\ntopics = [["a/pose", "carrier"]]\n'
+                   f'[zenoh]\nmulticast_scouting = false\nlisten = ["tcp/127.0.0.1:{port}"]\n')
+    r = subprocess.run([sys.executable, "-m", "aaal_flight", "mocap-bridge", "ros2", str(cfg),
+                        "--seconds", "1"], capture_output=True, text=True, timeout=30)
+    assert r.returncode == 0, r.stderr
+    assert "ros2 (ros2) streaming: a/pose -> carrier" in r.stderr
+    assert r.stdout.startswith("relayed 0 malformed 0")
