@@ -88,6 +88,8 @@ class FlightApp:
         self._log_root = Path(log_dir) if log_dir is not None else Path(cfg.log.dir)
         self._label = label
         self.log: FlightLog | None = None
+        self.live = None  # the live Foxglove view (log.live), started with the log
+        self._live_note = ""
         self.result = FlightResult()
         self._carrier_path = carrier_path_enu_m
         self._operator_queue = operator_queue
@@ -136,6 +138,21 @@ class FlightApp:
         """Watchdog thread: the loop stayed frozen after the hold; ask PX4 to land."""
         self.link.land_nowait()
 
+    def _start_live(self):
+        """The live Foxglove view, if configured; one that cannot start is told, not fatal."""
+        live_cfg = self.cfg.log.live
+        if not live_cfg.enabled:
+            return None
+        from aaal_flight.log.live import LiveView
+        from aaal_flight.resources import MissingExtra
+        try:
+            live = LiveView(live_cfg)
+        except (MissingExtra, RuntimeError, OSError) as exc:
+            self._live_note = f"live view not started: {exc}"
+            return None
+        self._live_note = f"live view: ws://{live_cfg.host}:{live.port} (Foxglove)"
+        return live
+
     def _event(self, kind: str, **fields: Any) -> None:
         t = self.clock()
         if self.log is not None:
@@ -146,12 +163,15 @@ class FlightApp:
     # -- the flight -------------------------------------------------------------------------
     async def run(self) -> FlightResult:
         cfg = self.cfg
+        self.live = self._start_live()
         self.log = FlightLog(new_flight_dir(self._log_root, self._label),
                              meta={"config": asdict(cfg), "t_start_s": self.clock()},
                              fsync_period_s=cfg.log.fsync_period_s, clock=self.clock,
-                             camera_frame_every=cfg.log.camera_frame_every)
+                             camera_frame_every=cfg.log.camera_frame_every, live=self.live)
         self.source.recorder = self.log  # the raw inputs, for aaal replay
         self.result.log_dir = str(self.log.dir)
+        if self._live_note:
+            self._event("live", text=self._live_note)
         loop = asyncio.get_running_loop()
         for sig in (signal.SIGINT, signal.SIGTERM):
             with contextlib.suppress(NotImplementedError, RuntimeError, ValueError):
@@ -539,6 +559,8 @@ class FlightApp:
             self.result.log_lost_rows = self.log.lost_rows
             self._event("summary", text=self.result.reason, result=self.result.as_dict())
             self.log.close()
+        if self.live is not None:
+            self.live.close()
         with contextlib.suppress(Exception):
             await self.link.close()
 

@@ -20,6 +20,7 @@ from aaal_flight.edges.external_vision import ExternalVisionConfig
 from aaal_flight.edges.pose_sources import CameraSourceConfig, MocapSourceConfig
 from aaal_flight.edges.vehicle_link import VehicleLinkConfig
 from aaal_flight.ground.config import GroundLinkConfig
+from aaal_flight.log.live import LiveConfig
 from aaal_flight.loop.tick import TOUCHDOWN_THRUST_FRAC
 from mocap.base.tomlconf import bounds, load, positive
 from mocap.streams.zenoh_io import ZenohConfig, unauthenticated_reach
@@ -32,6 +33,8 @@ class LogConfig:
     fsync_period_s: float = field(default=1.0, metadata=bounds(0.05, 60.0))
     # keep every n-th camera frame in the flight log (1: every frame, as aaal replay wants)
     camera_frame_every: int = field(default=1, metadata=bounds(1, 1000))
+    # the same channels served live to Foxglove (off by default; aaal_flight/log/live.py)
+    live: LiveConfig = field(default_factory=LiveConfig)
     report: bool = True  # render the report plots at the end of the flight
 
 

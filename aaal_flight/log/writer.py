@@ -147,7 +147,8 @@ class FlightLog:
                  fsync_period_s: float = 1.0, clock: Callable[[], float] = time.monotonic, *,
                  flush_period_s: float = 0.05, chunk_size_bytes: int = 64 * 1024,
                  camera_frame_every: int = 1, jpeg_quality: int = 90,
-                 queue_max: int = 20000, fsync: Callable[[int], None] = os.fsync) -> None:
+                 queue_max: int = 20000, fsync: Callable[[int], None] = os.fsync,
+                 live: Any = None) -> None:
         self.dir = Path(directory)
         self.dir.mkdir(parents=True, exist_ok=True)
         self._clock = clock
@@ -171,7 +172,11 @@ class FlightLog:
         self._first_row_keys: list[str] | None = None
         self._channels: dict[str, int] = {}
         self._schemas: dict[str, int] = {}
+        self._schema_json: dict[str, bytes] = {}
         self._meta = _jsonable(dict(meta or {}))
+        # a LiveView (aaal_flight/log/live.py): each message written is also served live
+        self._live = live
+        self.live_errors = 0
         self._writer: Writer | None = None
         self._file = None
         # the files are opened by the writer thread too: an open can block on a stalled card
@@ -327,8 +332,9 @@ class FlightLog:
         if cid is None:
             sid = self._schemas.get(schema)
             if sid is None:
-                sid = self._writer.register_schema(
-                    schema, "jsonschema", json.dumps(schemas.SCHEMAS[schema]).encode())
+                self._schema_json[schema] = json.dumps(schemas.SCHEMAS[schema]).encode()
+                sid = self._writer.register_schema(schema, "jsonschema",
+                                                   self._schema_json[schema])
                 self._schemas[schema] = sid
             cid = self._writer.register_channel(topic, "json", sid)
             self._channels[topic] = cid
@@ -340,6 +346,11 @@ class FlightLog:
         self._writer.add_message(self._channel(topic, schema), log_time=ns, data=data,
                                  publish_time=ns)
         self._pending_msgs += 1
+        if self._live is not None:
+            try:
+                self._live.publish(topic, schema, self._schema_json[schema], data, ns)
+            except Exception:  # noqa: BLE001 - the live view never stops the log
+                self.live_errors += 1
 
     def _write(self, item: tuple) -> None:
         kind, t_s, body = item

@@ -1,0 +1,58 @@
+"""The flight log's channels served live over Foxglove's WebSocket protocol (``foxglove-sdk``,
+the ``live`` extra): Foxglove connects to ``ws://HOST:PORT`` and shows poses, the camera, the
+tick row (logic state, supervisor) and events while the flight runs.
+
+Off by default (``[log.live] enabled``). The server binds the configured interface only
+(``host``, default loopback: an arena laptop names the companion's arena-network address,
+never 0.0.0.0 unless asked). The flight log's writer thread hands each message it writes —
+the same topic, schema and JSON bytes — to :meth:`LiveView.publish`, so the control loop pays
+nothing more; the SDK sends to subscribed clients from its own threads and drops what a slow
+client cannot take. A server that cannot start (port taken, extra not installed) is told and
+the flight goes on without it.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+from mocap.base.tomlconf import bounds
+
+
+@dataclass(frozen=True)
+class LiveConfig:
+    enabled: bool = False
+    host: str = "127.0.0.1"  # the interface to bind: loopback unless the arena network is named
+    port: int = field(default=8765, metadata=bounds(0, 65535))  # 0: any free port
+
+
+class LiveView:
+    """A Foxglove WebSocket server with one channel per flight-log topic."""
+
+    def __init__(self, cfg: LiveConfig, name: str = "aaal") -> None:
+        try:
+            import foxglove
+        except ImportError:
+            from aaal_flight.resources import MissingExtra
+            raise MissingExtra("live", "foxglove-sdk") from None
+        self._fox = foxglove
+        self._ctx = foxglove.Context()  # its own: nothing reaches the SDK's global sinks
+        self.server = foxglove.start_server(name=name, host=cfg.host, port=cfg.port,
+                                            context=self._ctx)
+        self._channels: dict[str, object] = {}
+
+    @property
+    def port(self) -> int:
+        return int(self.server.port)
+
+    def publish(self, topic: str, schema_name: str, schema_json: bytes, data: bytes,
+                log_time_ns: int) -> None:
+        ch = self._channels.get(topic)
+        if ch is None:
+            schema = self._fox.Schema(name=schema_name, encoding="jsonschema", data=schema_json)
+            ch = self._fox.Channel(topic, schema=schema, message_encoding="json",
+                                   context=self._ctx)
+            self._channels[topic] = ch
+        ch.log(data, log_time=log_time_ns)
+
+    def close(self) -> None:
+        self.server.stop()
