@@ -24,6 +24,9 @@ def register(subparsers) -> None:
     p.add_argument("--lo", type=float, default=0.2, help="lowest ω tried (default 0.2)")
     p.add_argument("--hi", type=float, default=None, help="highest ω tried (default 1.05·ω_phys)")
     p.add_argument("--tol", type=float, default=0.05, help="ω resolution (default 0.05)")
+    p.add_argument("--envelope", action="store_true",
+                   help="also sweep every corner of the plant envelope (aaal_flight/sim/"
+                        "envelope.py) and report each row's worst corner")
     p.add_argument("--json", action="store_true", help="print the rows as a JSON list")
     add_executor_args(p)
     p.set_defaults(func=run)
@@ -32,6 +35,7 @@ def register(subparsers) -> None:
 def run(args: argparse.Namespace) -> int:
     import concurrent.futures as cf
 
+    from aaal_flight.sim.envelope import CornerResult, row_landings, run_envelope
     from aaal_flight.sim.executor import make_executor
     from aaal_flight.sim.progress import FractionBar
     from aaal_flight.sim.scenario import scenario_from_table
@@ -66,7 +70,7 @@ def run(args: argparse.Namespace) -> int:
             bar.part(i)(1.0, f"{row.label} failed")
             print(f"{row.label}: row failed to run: {error}", file=sys.stderr)
             res = None
-        return {
+        out = {
             "estimator": row.estimator, "compensator": row.compensator,
             "variant": row.variant, "overrides": list(row.overrides),
             "max_omega_rad_s": None if res is None else res.best_value,
@@ -79,6 +83,15 @@ def run(args: argparse.Namespace) -> int:
             "omega_phys_rad_s": w_phys, "tol_rad_s": args.tol,
             "sensing": scn.sensing.kind, "scenario": path, "error": error,
         }
+        # the closing speed at the max ω and the landing time at the thesis' ω (issue 17)
+        out.update(row_landings(table, None if res is None else res.best_value,
+                                row.thesis_max_omega_rad_s, path))
+        if args.envelope and res is not None:
+            env = run_envelope(table, scn, args.lo, hi, args.tol, source=path, executor=ex,
+                               nominal=CornerResult("nominal", res.best_value,
+                                                    res.landing_time_s))
+            out.update(env.to_json())
+        return out
 
     # the thread pool outside the executor: on Ctrl-C the executor is closed first, which
     # ends the rows' threads instead of waiting for their sweeps
@@ -102,10 +115,17 @@ def run(args: argparse.Namespace) -> int:
         if r["error"]:
             mark = f"  (not run: {r['error']})"
         comp = r["compensator"].upper() + ("*" if r["variant"] else "")
+        vz = r.get("touchdown_vz_m_s")
+        mark += "" if vz is None else f"  vz {vz:+.2f}"
+        if "envelope_worst_corner" in r:
+            ww = r["envelope_worst_omega_rad_s"]
+            mark += f"  worst corner {r['envelope_worst_corner']}: " + (
+                "-" if ww is None else f"{ww:.2f}")
         print(f"{r['estimator'].upper():<9}{comp:<6}{w:>8}{t:>8}"
               f"{tw:>10}{tt:>10}{r['target_max_omega_rad_s']:>8.2f}"
               f"{r['omega_phys_rad_s']:>8.2f}{mark}")
-    print(f"ω in rad/s (resolution {args.tol:g}), t = landing time in s at that ω")
+    print(f"ω in rad/s (resolution {args.tol:g}), t = landing time in s at that ω, "
+          "vz = closing speed at q = 2 there (m/s, negative down)")
     variants = sorted({r["variant"] for r in rows if r["variant"]})
     for v in variants:
         print(f"* {v}: {', '.join(next(r for r in rows if r['variant'] == v)['overrides'])}")
