@@ -140,3 +140,24 @@ def test_that_the_table_rows_run_at_once(monkeypatch, capsys):
     assert main(["table", "1", "--json", "--jobs", "1"]) == 0
     rows = json.loads(capsys.readouterr().out)
     assert [r["max_omega_rad_s"] for r in rows] == [1.0] * n_rows
+
+
+def test_that_the_envelope_names_each_rows_worst_corner(monkeypatch, capsys):
+    import aaal_flight.sim.sweep as sweep_mod
+    from aaal_flight.sim.sweep import SweepResult
+
+    def fake_sweep(table, param, lo, hi, tol, **kw):
+        # slower motors cost ω, the PO row the most
+        slow = table.get("follower", {}).get("thrust_tau_s") == 0.08
+        po = table["controller"]["compensator"]["kind"] == "po"
+        best = 1.0 - (0.5 if slow and po else 0.2 if slow else 0.0)
+        return SweepResult(param, lo, hi, tol, best, 4.0)
+
+    monkeypatch.setattr(sweep_mod, "sweep", fake_sweep)
+    assert main(["table", "1", "--envelope", "--json", "--jobs", "1"]) == 0
+    rows = json.loads(capsys.readouterr().out)
+    assert [r["envelope_worst_corner"] for r in rows] == ["motor_80ms"] * len(rows)
+    assert [r["envelope_worst_omega_rad_s"] for r in rows] == [0.5, 0.8, 0.8]
+    assert all(set(r["envelope"]) >= {"nominal", "combined", "ekf_30ms"} for r in rows)
+    # the closing speed at the max ω is a real landing's
+    assert all(r["touchdown_vz_m_s"] is not None and r["touchdown_vz_m_s"] < 0 for r in rows)
