@@ -17,6 +17,7 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import math
+import socket
 import time
 from collections import Counter, deque
 from collections.abc import Callable
@@ -96,6 +97,7 @@ class MavlinkVehicle(Px4Telemetry, asyncio.DatagramProtocol):
                              srcComponent=M.MAV_COMP_ID_AUTOPILOT1)
         self.mav.robust_parsing = True
         self.transport: asyncio.DatagramTransport | None = None
+        self._rx_sock: socket.socket | None = None
         self.rates_hz = {**DEFAULT_RATES_HZ, **dict(cfg.rates_hz)}
         self._next_due = dict.fromkeys(self.rates_hz, 0.0)
         self.sensor_faults = 0  # SYS_STATUS health bits cleared (fault injection)
@@ -122,6 +124,11 @@ class MavlinkVehicle(Px4Telemetry, asyncio.DatagramProtocol):
     def connection_made(self, transport: asyncio.BaseTransport) -> None:
         self.transport = transport  # type: ignore[assignment]
 
+    def connection_lost(self, exc: Exception | None) -> None:
+        if self._rx_sock is not None:
+            self._rx_sock.close()
+            self._rx_sock = None
+
     def _sendto(self, buf: bytes) -> None:
         if self.transport is not None and not self.transport.is_closing():
             self.transport.sendto(buf, self.gcs_addr)
@@ -136,6 +143,30 @@ class MavlinkVehicle(Px4Telemetry, asyncio.DatagramProtocol):
         self.sensor_faults = self.sensor_faults | bit if faulty else self.sensor_faults & ~bit
 
     # ----------------------------------------------------------------- receive
+    def drain_socket(self, max_datagrams: int = 1000) -> int:
+        """Read every datagram already waiting on the socket (non-blocking); returns how many.
+
+        PX4's receiver thread takes each message as it arrives; the world calls this before
+        stepping so that a stall of this process does not reorder messages and physics."""
+        if self.transport is None or self.transport.is_closing():
+            return 0
+        if self._rx_sock is None:  # a duplicate of the transport's socket, non-blocking
+            ts = self.transport.get_extra_info("socket")
+            self._rx_sock = socket.fromfd(ts.fileno(), ts.family, ts.type)
+            self._rx_sock.setblocking(False)
+        sock = self._rx_sock
+        n = 0
+        while sock is not None and n < max_datagrams:
+            try:
+                data, addr = sock.recvfrom(65535)
+            except (BlockingIOError, InterruptedError):
+                break
+            except OSError:  # e.g. ICMP port unreachable reported on the socket: skip it
+                continue
+            self.datagram_received(data, addr)
+            n += 1
+        return n
+
     def datagram_received(self, data: bytes, addr: tuple) -> None:
         t_mono = self._clock()
         # MAVLink packets never span UDP datagrams: start each datagram with an empty parser

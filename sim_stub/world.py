@@ -147,6 +147,12 @@ class StubWorld:
     async def _run(self) -> None:
         dt = self.physics_dt_s
         while True:
+            # What arrived while this process was not running is read before the physics
+            # catches up: asyncio reads one datagram per socket per loop turn, so after a stall
+            # a backlog of setpoints would reach PX4's rules only after the steps it belongs
+            # before, and a CPU-starved stub declared an offboard loss the app never caused.
+            for v in self.vehicles:
+                v.drain_socket()
             now = self._clock() - self._t0
             n = 0
             while self._sim_t + dt <= now:
