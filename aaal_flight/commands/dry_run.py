@@ -13,6 +13,20 @@ from aaal_flight.resources import arg_type
 STUB_DROPPED_WARN_S = 0.1  # simulated time the stub may skip before a run is flagged
 
 
+def _kinds(section: str) -> list[str]:
+    """Every kind the controller config accepts for ``estimator``/``compensator``: the CLI
+    offers all of them (issue 17), read from the config so the two cannot drift."""
+    import dataclasses
+    import typing
+
+    from aaal_flight.core.config import CompensatorConfig, EstimatorConfig
+
+    cls = {"estimator": EstimatorConfig, "compensator": CompensatorConfig}[section]
+    hints = typing.get_type_hints(cls)
+    kind = next(f for f in dataclasses.fields(cls) if f.name == "kind")
+    return list(typing.get_args(hints[kind.name]))
+
+
 def register(subparsers) -> None:
     p = subparsers.add_parser(
         "dry-run", help="fly one landing against the stub PX4 vehicles (MAVLink + Zenoh)",
@@ -21,9 +35,9 @@ def register(subparsers) -> None:
         "path, write the report plots. Exit 0 when the follower landed.")
     p.add_argument("--source", choices=["mocap", "camera"], default="mocap",
                    help="pose source (default mocap)")
-    p.add_argument("--estimator", choices=["kf", "aise", "ideal"], default=None,
+    p.add_argument("--estimator", choices=_kinds("estimator"), default=None,
                    help="carrier estimator (default: the config's, kf)")
-    p.add_argument("--compensator", choices=["po", "shc", "ahc"], default=None,
+    p.add_argument("--compensator", choices=_kinds("compensator"), default=None,
                    help="disturbance compensator (default: the config's, shc)")
     p.add_argument("--trajectory", choices=["circle", "figure_eight", "hover"],
                    default="circle")

@@ -25,3 +25,18 @@ def test_that_a_controller_planning_beyond_the_supervisor_is_refused():
         load_flight_config("configs/dry_run.toml", ["safety.limits.tilt_max_deg=30.0"])
     with pytest.raises(ConfigError, match="thrust_max_norm .* must not exceed"):
         load_flight_config("configs/dry_run.toml", ["controller.vehicle.thrust_max_norm=1.0"])
+
+
+def test_that_the_camera_config_flies_the_benchmarks_best_camera_row():
+    from aaal_flight.sim.tables import TABLES
+
+    row = next(r for r in TABLES[2].rows if r.label == "HARMONIC+AHC (acquisition)")
+    cfg = load_flight_config("configs/camera_only.toml").controller
+    for setting in row.settings():  # controller.<section>....=<value>
+        key, value = setting.split("=", 1)
+        got = cfg
+        for part in key.split(".")[1:]:
+            got = getattr(got, part)
+        assert str(got).lower() == value.strip('"').lower(), key
+    # and the gains are the shipped defaults (docs/control.md §10): none set in the file
+    assert cfg.velocity == load_flight_config("configs/dry_run.toml").controller.velocity

@@ -86,3 +86,18 @@ def test_that_a_camera_dry_run_lands_through_the_cli_and_prints_json(tmp_path):
     c = d["source_counters"]
     assert c["frames_detected"] > 50 and c["frames_state_held"] < 0.1 * c["frames_detected"]
     assert (tmp_path / d["log_dir"].split("/")[-1] / "report" / "top_view.png").exists()
+
+
+def test_that_every_estimator_and_compensator_is_offered_by_the_cli():
+    import argparse
+    import typing
+
+    from aaal_flight.commands import dry_run as cmd
+    from aaal_flight.core.config import CompensatorConfig, EstimatorConfig
+
+    p = argparse.ArgumentParser()
+    cmd.register(p.add_subparsers())
+    for cls, flag in ((EstimatorConfig, "--estimator"), (CompensatorConfig, "--compensator")):
+        for kind in typing.get_args(typing.get_type_hints(cls)["kind"]):
+            args = p.parse_args(["dry-run", flag, kind])
+            assert getattr(args, flag[2:]) == kind
