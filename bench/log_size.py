@@ -37,7 +37,8 @@ def one(source: str, root: str) -> dict:
         t.append(m.log_time_ns * 1e-9)
     span = max(t) - min(t)
     total = sum(payload.values())
-    return {"source": source, "landed": res.get("landed"), "span_s": round(span, 1),
+    return {"source": source, "landed": res.get("landed"), "reason": res.get("reason"),
+            "ticks": res.get("ticks"), "span_s": round(span, 1),
             "bytes": size, "mb_per_minute": round(size / span * 60 / 1e6, 3),
             "payload_share": {k: round(v / total, 3) for k, v in payload.most_common(6)}}
 
