@@ -63,7 +63,8 @@ TABLES: dict[int, TableSpec] = {
                  SCENARIO_DIR / "table1_ideal.toml",
                  (TableRow("ideal", "po", 0.8, 12.2), TableRow("ideal", "shc", 3.0, 11.13),
                   TableRow("ideal", "ahc", 3.0, 17.09)),
-                 (1.6, 3.0, 3.0)),
+                 # issue 17's targets on the PX4 plant
+                 (1.2, 3.0, 3.0)),
     2: TableSpec(2, "Table 2: filter + compensator, camera in the loop (30 Hz), 1 m circle",
                  SCENARIO_DIR / "table2_camera.toml",
                  (TableRow("aise", "po", 0.5, None), TableRow("kf", "po", 0.55, None),
@@ -74,5 +75,6 @@ TABLES: dict[int, TableSpec] = {
                   TableRow("harmonic", "ahc", None, None),
                   TableRow("harmonic", "shc", None, None, ACQUISITION, "acquisition"),
                   TableRow("harmonic", "ahc", None, None, ACQUISITION, "acquisition")),
-                 (0.5, 0.55, 0.75, 0.65, 2.2, 2.0, 2.2, 2.0, 2.2, 2.0)),
+                 # issue 17: the thesis rows at 2× the thesis, the acquisition rows 2.2
+                 (1.0, 1.1, 1.5, 1.3, 2.2, 2.0, 2.2, 2.0, 2.2, 2.2)),
 }
