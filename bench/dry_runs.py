@@ -4,8 +4,11 @@
 Rows: mocap source at ω = 0.6 and 1.0 rad/s with each of PO, SHC and AHC (KF estimator), and the
 camera source at ω = 0.5 rad/s with the KF (SHC). Each row is flown ``--repeat`` times over real
 MAVLink + Zenoh against the stub world (``aaal_flight.harness.dry_run``), one after the other.
+``--camera-table`` flies instead the camera source at ω = 1.0, 1.5 and 2.0 rad/s with the
+benchmark's best camera method (harmonic + AHC with camera-aware acquisition, the settings of
+``configs/camera_only.toml`` and of Table 2's acquisition rows).
 
-    .venv/bin/python bench/dry_runs.py [--repeat 3] [--json]
+    .venv/bin/python bench/dry_runs.py [--repeat 3] [--camera-table] [--json]
 
 ``--json`` prints a list of objects: ``source``, ``compensator``, ``omega_rad_s``, ``runs``,
 ``landed``, ``landing_time_s`` (list), ``touchdown_error_m`` (list), ``max_tilt_deg`` (list).
@@ -20,27 +23,34 @@ import sys
 import tempfile
 
 from aaal_flight.harness.dry_run import DryRunOptions, dry_run
+from aaal_flight.sim.tables import ACQUISITION
 
-ROWS = [("mocap", "po", 0.6), ("mocap", "shc", 0.6), ("mocap", "ahc", 0.6),
-        ("mocap", "po", 1.0), ("mocap", "shc", 1.0), ("mocap", "ahc", 1.0),
-        ("camera", "shc", 0.5)]
+# (source, estimator, compensator, ω, overrides)
+ROWS = [("mocap", "kf", "po", 0.6, ()), ("mocap", "kf", "shc", 0.6, ()),
+        ("mocap", "kf", "ahc", 0.6, ()), ("mocap", "kf", "po", 1.0, ()),
+        ("mocap", "kf", "shc", 1.0, ()), ("mocap", "kf", "ahc", 1.0, ()),
+        ("camera", "kf", "shc", 0.5, ())]
+CAMERA_TABLE = [("camera", "harmonic", "ahc", w, ACQUISITION) for w in (1.0, 1.5, 2.0)]
 
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--repeat", type=int, default=3)
+    ap.add_argument("--camera-table", action="store_true",
+                    help="the camera rows at 1.0/1.5/2.0 rad/s with the best camera method")
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args(argv)
     out = []
     with tempfile.TemporaryDirectory() as logs:
-        for source, comp, omega in ROWS:
-            row = {"source": source, "compensator": comp, "estimator": "kf",
+        for source, est, comp, omega, over in (CAMERA_TABLE if args.camera_table else ROWS):
+            row = {"source": source, "compensator": comp, "estimator": est,
                    "omega_rad_s": omega, "runs": args.repeat, "landed": 0,
                    "landing_time_s": [], "touchdown_error_m": [], "max_tilt_deg": [],
                    "reasons": []}
             for k in range(args.repeat):
                 res = asyncio.run(dry_run(DryRunOptions(source=source, compensator=comp,
-                                                        estimator="kf", omega_rad_s=omega,
+                                                        estimator=est, omega_rad_s=omega,
+                                                        overrides=tuple(over),
                                                         log_dir=logs)))
                 f = res.flight
                 row["landed"] += int(f.landed)
@@ -54,7 +64,8 @@ def main(argv: list[str] | None = None) -> int:
             if not args.json:
                 lt = [f"{x:.2f}" for x in row["landing_time_s"] if x is not None]
                 te = [f"{x:.3f}" for x in row["touchdown_error_m"] if x is not None]
-                print(f"{source:6s} {comp:4s} ω={omega:3.1f}: landed {row['landed']}/{args.repeat}"
+                print(f"{source:6s} {est:8s} {comp:4s} ω={omega:3.1f}: "
+                      f"landed {row['landed']}/{args.repeat}"
                       f"  landing time {', '.join(lt)} s  touchdown error {', '.join(te)} m  "
                       f"max tilt {row['max_tilt_deg']} deg", flush=True)
     if args.json:
