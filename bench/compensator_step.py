@@ -15,6 +15,9 @@ import numpy as np
 
 from aaal_flight.core.ahc import AHC, AHCConfig
 from aaal_flight.core.shc import SHC, SHCConfig
+from aaal_flight.core.velocity_layer import VelocityLayer, VelocityLayerConfig
+
+VELOCITY = VelocityLayer(VelocityLayerConfig())  # the controller's default γ_v
 
 
 def _time(comp, dts: np.ndarray, rng: np.random.Generator) -> tuple[float, float]:
@@ -38,9 +41,9 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
     rng = np.random.default_rng(1)
     rows = []
-    makers = {"shc": lambda: SHC(SHCConfig(omegas_rad_s=(1.0,))),
-              "shc-2harm": lambda: SHC(SHCConfig(omegas_rad_s=(1.0, 2.0))),
-              "ahc": lambda: AHC(AHCConfig())}
+    makers = {"shc": lambda: SHC(SHCConfig(omegas_rad_s=(1.0,)), VELOCITY),
+              "shc-2harm": lambda: SHC(SHCConfig(omegas_rad_s=(1.0, 2.0)), VELOCITY),
+              "ahc": lambda: AHC(AHCConfig(), VELOCITY)}
     for name, make in makers.items():
         for kind, dts in (("fixed", np.full(args.calls, 0.01)),
                           ("jitter", rng.uniform(0.008, 0.012, args.calls))):

@@ -37,11 +37,11 @@ import time
 import numpy as np
 
 from aaal_flight.core.config import CompensatorConfig, ControllerConfig, EstimatorConfig
-from aaal_flight.core.controller import Controller
 from aaal_flight.edges.pose_sources import MocapSource, MocapSourceConfig
 from aaal_flight.edges.state_history import StateHistory
 from aaal_flight.edges.vehicle_link import VehicleLink, VehicleLinkConfig
 from aaal_flight.log.writer import flatten
+from aaal_flight.loop.build import make_controller
 from mocap.base.ports import free_tcp_port
 from mocap.streams.zenoh_io import loopback_config
 from safety.config import SafetyConfig
@@ -105,7 +105,7 @@ async def measure(rate_hz: float, seconds: float, pose_rate_hz: float,
             feeder = threading.Thread(target=_frames_into, args=(log, frames_stop),
                                       daemon=True)
             feeder.start()
-        ctl = Controller(ControllerConfig(rate_hz=rate_hz,
+        ctl = make_controller(ControllerConfig(rate_hz=rate_hz,
                                           compensator=CompensatorConfig(kind="shc"),
                                           estimator=EstimatorConfig(kind="kf")))
         sup = Supervisor(SafetyConfig())

@@ -24,8 +24,8 @@ import time
 import numpy as np
 
 from aaal_flight.core.config import CompensatorConfig, ControllerConfig, EstimatorConfig
-from aaal_flight.core.controller import Controller
 from aaal_flight.core.types import FollowerState, TargetMeasurement
+from aaal_flight.loop.build import make_controller
 from aaal_flight.sim.tables import ACQUISITION
 from mocap.base.tomlconf import apply_overrides, build
 
@@ -46,7 +46,7 @@ def time_pair(estimator: str, compensator: str, steps: int, rng: np.random.Gener
     cfg = (acquisition_config(estimator, compensator) if variant == "acquisition" else
            ControllerConfig(compensator=CompensatorConfig(kind=compensator),
                             estimator=EstimatorConfig(kind=estimator)))
-    ctl = Controller(cfg)
+    ctl = make_controller(cfg)
     omega, dt = 1.0, 0.01
     samples = np.empty(steps)
     q_level = np.array([1.0, 0.0, 0.0, 0.0])

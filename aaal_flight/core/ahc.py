@@ -58,6 +58,7 @@ import numpy as np
 import scipy.linalg
 
 from aaal_flight.core.anti_windup import DT_SAME, SaturationErrorFilter
+from aaal_flight.core.velocity_layer import VelocityLayer
 from mocap.base.tomlconf import bounds, positive
 
 N_O = 3  # order of the internal model per axis: constant + one harmonic
@@ -79,12 +80,6 @@ class AHCConfig:
     theta2_band_below: float = field(default=0.25, metadata=bounds(0.0, 1.0, hi_open=True))
     theta2_band_above: float = field(default=0.03, metadata=bounds(0.0, 0.2))
     anti_windup: bool = True
-    # The compensator's copy of the controller's γ_v = σ_M(k_v e_v): set these to the
-    # controller's velocity.k_v_per_s and velocity.sat_m_s2.
-    k_v_model_per_s: tuple[float, float, float] = field(default=(2.5, 2.5, 3.0),
-                                                        metadata=positive())
-    sat_v_model_m_s2: tuple[float, float, float] = field(default=(8.0, 8.0, 6.0),
-                                                         metadata=positive())
 
     def __post_init__(self) -> None:
         if not self.omega_min_rad_s <= self.omega_init_rad_s <= self.omega_max_rad_s:
@@ -118,8 +113,11 @@ class AHC:
     one column per axis.
     """
 
-    def __init__(self, cfg: AHCConfig) -> None:
+    def __init__(self, cfg: AHCConfig, velocity: VelocityLayer) -> None:
+        """``velocity``: the controller's velocity layer γ_v = σ_M(k_v e_v), which the
+        compensator models (and its anti-windup filter with it)."""
         self.cfg = cfg
+        self.velocity = velocity
         p = cfg.observer_pole_rad_s
         self._p = p
         self._a_o, self._b_o = observer_pair(p)
@@ -133,10 +131,10 @@ class AHC:
         self._theta_init = np.clip(th_init, self._theta_lo[:, 0], self._theta_hi[:, 0])
         self._eps2 = np.array([[cfg.zeta_floor_m * p ** i] for i in range(N_O)]) ** 2
         self._a_o_inv = np.linalg.inv(self._a_o)
-        self._k_v = np.array(cfg.k_v_model_per_s, dtype=float)
-        self._sat_v = np.array(cfg.sat_v_model_m_s2, dtype=float)
+        self._k_v = velocity.k_v_per_s
+        self._sat_v = velocity.sat_m_s2
         self._dt = -1.0
-        self._aw = SaturationErrorFilter(cfg.k_v_model_per_s, cfg.sat_v_model_m_s2,
+        self._aw = SaturationErrorFilter(velocity.k_v_per_s, velocity.sat_m_s2,
                                          cfg.anti_windup)
         self.reset()
 

@@ -16,24 +16,10 @@ from aaal_flight.core.hybrid_logic import LogicConfig
 from aaal_flight.core.po import POConfig
 from aaal_flight.core.position_layer import PositionLayerConfig
 from aaal_flight.core.shc import SHCConfig
+from aaal_flight.core.velocity_layer import VelocityLayerConfig
 from aaal_flight.core.visibility import AcquisitionConfig
-from aaal_flight.estimation.aise import AISEConfig
-from aaal_flight.estimation.kf import KFConfig
-from aaal_flight.estimation.motion_kf import MotionKFConfig
+from aaal_flight.estimation.config import EstimatorConfig
 from mocap.base.tomlconf import bounds, positive
-
-
-@dataclass(frozen=True)
-class VelocityLayerConfig:
-    """γ_v(e_v) = σ_M(K_v e_v), per axis (seed eq. 18), and the phase lead on the horizontal
-    command (aaal_flight/core/lead.py; ``lead_s = 0`` turns it off). Designed for the PX4
-    plant's margins: docs/control.md §10."""
-
-    k_v_per_s: tuple[float, float, float] = field(default=(2.5, 2.5, 3.0),
-                                                  metadata=positive())
-    sat_m_s2: tuple[float, float, float] = field(default=(8.0, 8.0, 6.0), metadata=positive())
-    lead_s: float = field(default=0.2, metadata=bounds(0.0, 2.0))
-    lead_lag_s: float = field(default=0.05, metadata=bounds(0.005, 1.0))
 
 
 @dataclass(frozen=True)
@@ -42,28 +28,6 @@ class CompensatorConfig:
     po: POConfig = field(default_factory=POConfig)
     shc: SHCConfig = field(default_factory=SHCConfig)
     ahc: AHCConfig = field(default_factory=AHCConfig)
-
-
-@dataclass(frozen=True)
-class EstimatorConfig:
-    """``ideal`` passes a measured position and velocity through (the simulator's ideal sensing)."""
-
-    kind: Literal["ideal", "kf", "aise", "ca", "harmonic"] = "kf"
-    kf: KFConfig = field(default_factory=KFConfig)
-    aise: AISEConfig = field(default_factory=AISEConfig)
-    # ``ca`` / ``harmonic``: the delay-compensated KF of aaal_flight/estimation/motion_kf.py
-    # with that motion model (the sub-table's ``model`` key is overridden by the kind).
-    ca: MotionKFConfig = field(default_factory=MotionKFConfig)
-    harmonic: MotionKFConfig = field(default_factory=lambda: MotionKFConfig(model="harmonic"))
-    # Feed the estimated carrier acceleration forward (eq. 18's â_t) when the estimator
-    # estimates one (aise — also gated by aise.accel_feedforward —, ca, harmonic).
-    accel_feedforward: bool = True
-
-    @property
-    def feeds_forward_accel(self) -> bool:
-        if not self.accel_feedforward or self.kind not in ("aise", "ca", "harmonic"):
-            return False
-        return self.kind != "aise" or self.aise.accel_feedforward
 
 
 @dataclass(frozen=True)
@@ -84,17 +48,6 @@ class ControllerConfig:
     acquisition: AcquisitionConfig = field(default_factory=AcquisitionConfig)
 
     def __post_init__(self) -> None:
-        kind = self.compensator.kind
-        if kind in ("shc", "ahc"):
-            # The harmonic compensators' anti-windup filter copies the velocity layer (its
-            # σ_M(K_v ·)); a copy that differs would make them integrate the wrong thing.
-            comp = getattr(self.compensator, kind)
-            for mine, theirs in (("k_v_per_s", "k_v_model_per_s"),
-                                 ("sat_m_s2", "sat_v_model_m_s2")):
-                if tuple(getattr(self.velocity, mine)) != tuple(getattr(comp, theirs)):
-                    raise ValueError(
-                        f"compensator.{kind}.{theirs} {tuple(getattr(comp, theirs))} must equal "
-                        f"velocity.{mine} {tuple(getattr(self.velocity, mine))}: set both")
         if self.position.r_touch_m >= self.logic.r_in_m:
             raise ValueError(f"position.r_touch_m ({self.position.r_touch_m}) must be below "
                              f"logic r_in = r_m − Δ/2 ({self.logic.r_in_m:g})")

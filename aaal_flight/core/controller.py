@@ -33,6 +33,7 @@ from aaal_flight.core.types import (
     TargetEstimator,
     TargetMeasurement,
 )
+from aaal_flight.core.velocity_layer import VelocityLayer
 from aaal_flight.core.visibility import (
     orbit_centre,
     view_scale,
@@ -45,50 +46,20 @@ _E3G = np.array([0.0, 0.0, G_M_S2])
 MAX_STEP_S = 0.1  # longest interval the compensators integrate in one step
 
 
-def make_estimator(cfg: ControllerConfig) -> TargetEstimator:
-    kind = cfg.estimator.kind
-    if kind == "ideal":
-        from aaal_flight.estimation.passthrough import Passthrough
-        return Passthrough()
-    if kind == "kf":
-        from aaal_flight.estimation.kf import KalmanFilter
-        return KalmanFilter(cfg.estimator.kf)
-    if kind == "aise":
-        from aaal_flight.estimation.aise import AISE
-        return AISE(cfg.estimator.aise)
-    if kind in ("ca", "harmonic"):
-        import dataclasses
-
-        from aaal_flight.estimation.motion_kf import MotionKF
-        sub = getattr(cfg.estimator, kind)
-        return MotionKF(dataclasses.replace(sub, model=kind))
-    raise ValueError(f"unknown estimator kind {kind!r}, expected ideal, kf, aise, ca or "
-                     "harmonic")
-
-
-def make_compensator(cfg: ControllerConfig, gamma_v) -> Compensator:
-    kind = cfg.compensator.kind
-    if kind == "po":
-        from aaal_flight.core.po import ProjectionObserver
-        return ProjectionObserver(cfg.compensator.po, gamma_v)
-    if kind == "shc":
-        from aaal_flight.core.shc import SHC
-        return SHC(cfg.compensator.shc)
-    if kind == "ahc":
-        from aaal_flight.core.ahc import AHC
-        return AHC(cfg.compensator.ahc)
-    raise ValueError(f"unknown compensator kind {kind!r}, expected po, shc or ahc")
-
-
 class Controller:
-    """The control core. Feed measurements with :meth:`measure`, call :meth:`step` each tick."""
+    """The control core. Feed measurements with :meth:`measure`, call :meth:`step` each tick.
 
-    def __init__(self, cfg: ControllerConfig) -> None:
+    The caller builds the parts and hands them in (``aaal_flight.loop.build.make_controller``
+    from a config): the velocity layer, the carrier estimator and the compensator working on
+    that same velocity layer.
+    """
+
+    def __init__(self, cfg: ControllerConfig, *, velocity: VelocityLayer,
+                 estimator: TargetEstimator, compensator: Compensator) -> None:
         self.cfg = cfg
-        self._k_v = np.array(cfg.velocity.k_v_per_s, dtype=float)
-        self._sat_v = np.array(cfg.velocity.sat_m_s2, dtype=float)
-        self.estimator = make_estimator(cfg)
-        self.compensator = make_compensator(cfg, self.gamma_v)
+        self.velocity = velocity
+        self.estimator = estimator
+        self.compensator = compensator
         self._ff_accel = cfg.estimator.feeds_forward_accel
         self.q = SYNC
         self._t_last_meas = -math.inf
@@ -113,7 +84,7 @@ class Controller:
 
     def gamma_v(self, e_v: np.ndarray) -> np.ndarray:
         """γ_v(e_v) = σ_M(K_v e_v), saturated per axis (eq. 18)."""
-        return np.clip(self._k_v * e_v, -self._sat_v, self._sat_v)
+        return self.velocity.gamma_v(e_v)
 
     def measure(self, meas: TargetMeasurement, t_now_s: float | None = None) -> bool:
         """A carrier measurement (taken at ``meas.t_meas_s``) for the estimator; ``False`` (and

@@ -21,6 +21,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from aaal_flight.core.projection import projected_step
+from aaal_flight.core.velocity_layer import VelocityLayer
 from mocap.base.tomlconf import positive
 
 
@@ -30,15 +31,15 @@ class POConfig:
     gamma_per_s2: float = field(default=4.0, metadata=positive())  # adaptation Γ = γ·I3
     a_max_m_s2: float = field(default=12.0, metadata=positive())  # θ_M: bound of ‖â_d‖
     eps_m_s2: float = field(default=0.5, metadata=positive())  # ε of the projection
-    # γ_v of eq. (16): the controller passes its own stabilizer so the observer uses the same.
 
 
 class ProjectionObserver:
-    """PO compensator. ``gamma_v`` is the controller's saturated velocity stabilizer."""
+    """PO compensator on the controller's velocity layer: its γ_v is the observer's (16)."""
 
-    def __init__(self, cfg: POConfig, gamma_v) -> None:
+    def __init__(self, cfg: POConfig, velocity: VelocityLayer) -> None:
         self.cfg = cfg
-        self._gamma_v = gamma_v
+        self.velocity = velocity
+        self._gamma_v = velocity.gamma_v
         self.reset()
 
     def reset(self) -> None:

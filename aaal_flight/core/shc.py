@@ -40,7 +40,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from aaal_flight.core.anti_windup import DT_SAME, SaturationErrorFilter
-from mocap.base.tomlconf import bounds, positive
+from aaal_flight.core.velocity_layer import VelocityLayer
+from mocap.base.tomlconf import bounds
 
 
 @dataclass(frozen=True)
@@ -58,12 +59,6 @@ class SHCConfig:
     k_c_slope_per_s: float = field(default=4.0, metadata=bounds(0.0, 100.0))
     k_omega_per_s: float = field(default=0.0, metadata=bounds(0.0, 20.0))  # K_ω of eq. (30)
     anti_windup: bool = True
-    # The anti-windup copy of the velocity loop mirrors the controller's γ_v = σ_M(k_v e_v):
-    # set these to the controller's k_v and σ_M level (velocity.k_v_per_s, velocity.sat_m_s2).
-    k_v_model_per_s: tuple[float, float, float] = field(default=(2.5, 2.5, 3.0),
-                                                        metadata=positive())
-    sat_v_model_m_s2: tuple[float, float, float] = field(default=(8.0, 8.0, 6.0),
-                                                         metadata=positive())
 
     def __post_init__(self) -> None:
         if len(set(self.omegas_rad_s)) != len(self.omegas_rad_s):
@@ -86,8 +81,10 @@ class SHC:
     the oscillator at ``Ω_i``; one column per axis.
     """
 
-    def __init__(self, cfg: SHCConfig) -> None:
+    def __init__(self, cfg: SHCConfig, velocity: VelocityLayer) -> None:
+        """``velocity``: the controller's velocity layer, modelled by the anti-windup filter."""
         self.cfg = cfg
+        self.velocity = velocity
         self._omegas = np.array(cfg.omegas_rad_s, dtype=float)
         k_i, k_c = cfg.gains()
         self._k_i = k_i
@@ -100,7 +97,7 @@ class SHC:
         self._dt_cached = -1.0
         self._phi = np.eye(n)
         self._gam = np.zeros((n, 1))
-        self._aw = SaturationErrorFilter(cfg.k_v_model_per_s, cfg.sat_v_model_m_s2,
+        self._aw = SaturationErrorFilter(velocity.k_v_per_s, velocity.sat_m_s2,
                                          cfg.anti_windup)
         self.reset()
 

@@ -12,6 +12,13 @@ from typing import Protocol
 
 import numpy as np
 
+# the carrier's measurements and estimates are the estimators' subject (estimation/types.py);
+# named here too, as the controller's inputs
+from aaal_flight.estimation.types import TargetEstimate, TargetEstimator, TargetMeasurement
+
+__all__ = ["AttitudeThrustCommand", "Compensator", "ControllerRecord", "FollowerState",
+           "TargetEstimate", "TargetEstimator", "TargetMeasurement"]
+
 
 @dataclass(frozen=True)
 class FollowerState:
@@ -21,47 +28,6 @@ class FollowerState:
     p_enu_m: np.ndarray
     v_enu_m_s: np.ndarray
     q_wxyz: np.ndarray  # body FLU → world ENU
-
-
-@dataclass(frozen=True)
-class TargetMeasurement:
-    """One measurement of the carrier's landing point, taken at ``t_meas_s``.
-
-    ``p_enu_m`` is the pad position in the world frame (for a camera: the follower position at
-    the image time minus the measured relative position). ``v_enu_m_s`` is given only by
-    sensing that measures velocity directly (the simulator's ideal sensing).
-    """
-
-    t_meas_s: float
-    p_enu_m: np.ndarray
-    v_enu_m_s: np.ndarray | None = None
-
-
-@dataclass(frozen=True)
-class TargetEstimate:
-    """Estimated carrier state at time ``t_s``; ``a_enu_m_s2`` is zero when not estimated."""
-
-    t_s: float
-    p_enu_m: np.ndarray
-    v_enu_m_s: np.ndarray
-    a_enu_m_s2: np.ndarray
-
-
-class TargetEstimator(Protocol):
-    """Carrier-state estimator (KF, AISE, ...), per axis on the world position, eqs. (20)–(27).
-
-    ``update`` takes measurements in the order they arrive; ``estimate`` is the state
-    propagated to ``t_s`` without changing the filter. Both are pure given their inputs.
-    """
-
-    def update(self, meas: TargetMeasurement) -> None: ...
-
-    def estimate(self, t_s: float) -> TargetEstimate | None:
-        """``None`` until the first measurement."""
-        ...
-
-    @property
-    def converged(self) -> bool: ...
 
 
 class Compensator(Protocol):

@@ -52,7 +52,7 @@ from operator import mul
 
 import numpy as np
 
-from aaal_flight.core.types import TargetEstimate, TargetMeasurement
+from aaal_flight.estimation.types import TargetEstimate, TargetMeasurement
 from mocap.base.tomlconf import bounds
 
 

@@ -25,7 +25,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from aaal_flight.core.types import TargetEstimate, TargetMeasurement
+from aaal_flight.estimation.types import TargetEstimate, TargetMeasurement
 from mocap.base.tomlconf import bounds
 
 

@@ -45,7 +45,7 @@ from typing import Literal
 
 import numpy as np
 
-from aaal_flight.core.types import TargetEstimate, TargetMeasurement
+from aaal_flight.estimation.types import TargetEstimate, TargetMeasurement
 from mocap.base.tomlconf import bounds
 
 _OMEGA_SMALL = 1e-4  # below this ωT the series forms of A(T) are used (no 0/0)

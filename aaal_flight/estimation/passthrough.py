@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from aaal_flight.core.types import TargetEstimate, TargetMeasurement
+from aaal_flight.estimation.types import TargetEstimate, TargetMeasurement
 
 
 class Passthrough:

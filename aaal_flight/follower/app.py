@@ -1,11 +1,12 @@
 """The flight application: the control core flown through MAVSDK behind the safety supervisor.
 
 Tasks, each with one owner (DESIGN.md): vehicle telemetry (``VehicleLink``), the pose source,
-the control loop (this module: estimator → controller → supervisor → vehicle, then the log),
-the ground link. A watchdog *thread* watches the control loop's heartbeat and switches PX4 to
-hold if the loop goes silent, without the loop's help; and since setpoints are sent by the
-loop itself (no MAVSDK resender), a dead process leaves nothing streaming and PX4's own
-offboard-loss failsafe takes over.
+the control loop (``flight_loop.py`` around the closed-loop tick of ``aaal_flight.loop``), the
+ground link; this module brings the flight up and shuts it down. A watchdog *thread*
+(``watchdog.py``) watches the control loop's heartbeat and switches PX4 to hold if the loop
+goes silent, without the loop's help; and since setpoints are sent by the loop itself (no
+MAVSDK resender), a dead process leaves nothing streaming and PX4's own offboard-loss failsafe
+takes over.
 
 Every way out — landing done, supervisor abort, operator command, Ctrl-C/SIGTERM, a crashed
 task — ends in a defined vehicle action (disarmed on the pad, PX4 land, or hold) and a closed
@@ -27,27 +28,25 @@ from typing import Any
 import numpy as np
 
 from aaal_flight.core.controller import Controller
-from aaal_flight.core.types import ControllerRecord, FollowerState
+from aaal_flight.core.types import FollowerState
 from aaal_flight.edges.pose_sources import CameraSource, MocapSource, PoseSource, PoseSourceError
 from aaal_flight.edges.state_history import StateHistory
 from aaal_flight.edges.vehicle_link import VehicleLink, VehicleLinkError
 from aaal_flight.follower.bringup import Bringup
 from aaal_flight.follower.config import FlightConfig
-from aaal_flight.follower.records import FlightResult, telemetry_sample, tick_row
+from aaal_flight.follower.flight_loop import FlightLoop
+from aaal_flight.follower.records import FlightResult
 from aaal_flight.follower.terminal import command_terminal
 from aaal_flight.follower.watchdog import LoopWatchdog
 from aaal_flight.log.replay import (
     MEASUREMENT_TOPIC,
-    TICK_INPUT_TOPIC,
     encode_measurement,
-    encode_tick,
 )
 from aaal_flight.log.writer import FlightLog, new_flight_dir
-from aaal_flight.loop.messages import LinkStatus, TickInput, TickOutput
+from aaal_flight.loop.build import make_controller
 from aaal_flight.loop.tick import ClosedLoop, operator_of
-from mocap.base.frames import quat_from_yaw, tilt_rad, yaw_of
-from safety.actions import Action, Operator
-from safety.messages import SupervisorOutput
+from mocap.base.frames import quat_from_yaw, yaw_of
+from safety.actions import Operator
 from safety.preflight import PreflightInput, preflight
 from safety.supervisor import Supervisor
 
@@ -74,7 +73,7 @@ class FlightApp:
         self.cfg = cfg
         self.clock = clock
         self.history = StateHistory(span_s=2.0)
-        self.loop = ClosedLoop(Controller(cfg.controller), Supervisor(cfg.safety),
+        self.loop = ClosedLoop(make_controller(cfg.controller), Supervisor(cfg.safety),
                                touchdown_thrust_frac=cfg.landing.touchdown_thrust_frac)
         self.link = VehicleLink(cfg.vehicle, clock=clock, on_position=self._on_position,
                                 on_attitude=self.history.add_attitude)
@@ -107,19 +106,13 @@ class FlightApp:
         # PX4 land/kill asked, PX4's own failsafe or a pilot took over); otherwise the
         # shutdown asks PX4 to land whatever is still in the air
         self._final_action: str | None = None
-        self._offboard_seen = False
-        self._log_failure_told = False
         self._closers: list[Callable[[], object]] = []
         self.external_vision = None
         self._t_landing_start: float | None = None
-        self._q_prev = 0
-        self._action_counts: dict[str, int] = {}
-        self._last_action = Action.NONE
-        self._last_triggers: tuple = ()
         self.watchdog = LoopWatchdog(cfg.landing.loop_freeze_s, self._freeze_hold,
                                      land_after_s=cfg.landing.loop_frozen_land_s,
                                      on_frozen_long=self._frozen_land)
-        self._t_not_offboard: float | None = None
+        self.flight_loop = FlightLoop(self)
 
     @property
     def controller(self) -> Controller:
@@ -337,137 +330,15 @@ class FlightApp:
                 cmds.append(str(self._operator_queue.get_nowait()))
         return cmds
 
-    def _operator_commands(self) -> tuple[str, ...]:
-        cmds = tuple(self._take_commands())
-        for c in cmds:
-            self._event("operator", text=f"operator: {c}")
-        return cmds
-
-    def _tick_input(self, t: float, commands: tuple[str, ...]) -> TickInput:
-        """The tick's input in flight: telemetry, the pose source's status, the links."""
-        tel = self.link.telemetry
-        return TickInput(
-            t_s=t, follower=tel.follower_state(t), source=self.source.status(),
-            link=LinkStatus(t_telemetry_s=tel.t_position_s, armed=tel.armed,
-                            connected=tel.connected,
-                            ground_link_ok=True if self.ground is None else self.ground.connected,
-                            battery_frac=tel.battery_frac, in_air=tel.in_air),
-            operator_commands=commands,
-            approach_allowed=self._approach_gate is None or self._approach_gate(),
-            t_landing_start_s=self._t_landing_start, signal_abort=self._signal_abort)
-
     async def _control_loop(self) -> None:
         self._loop_running = True
-        cfg = self.cfg
-        period = 1.0 / cfg.controller.rate_hz
-        t_next = self.clock()
-        t_prev_tick: float | None = None
-        periods: list[float] = []
-        touchdown_since: float | None = None
-        t_end = self.clock() + cfg.landing.max_flight_s
-        while True:
-            t_next += period
-            delay = t_next - self.clock()
-            if delay > 0:
-                await asyncio.sleep(delay)
-            else:
-                t_next = self.clock()  # late: do not try to catch up with a burst
-            t = self.clock()
-            self.watchdog.beat()
-            self._check_tasks()
-            if t_prev_tick is not None:
-                periods.append(t - t_prev_tick)
-            t_prev_tick = t
-            commands = self._operator_commands()
-            if t > t_end:
-                self._signal_abort = True  # a flight that never ends is a failure: land
-                self.result.reason = self.result.reason or "max flight time"
-            inp = self._tick_input(t, commands)
-            res = self.loop.step(inp)
-            if self.log is not None:
-                self.log.record(TICK_INPUT_TOPIC, t, encode_tick(inp, res), "aaal.TickInput")
-            if res.supervisor is not None:
-                self._note_supervisor(res.supervisor)
-            done = await self._act(res)
-            if res.touchdown and touchdown_since is None:
-                touchdown_since = t
-                self._touchdown(res.record, inp.follower)
-            if self.log is not None:
-                self._log(tick_row(inp, res, self.link.telemetry))
-            if self.ground is not None:
-                self.ground.publish_telemetry(
-                    telemetry_sample(res, self.link.telemetry, self.cfg.controller,
-                                     self.controller.estimator.converged), t)
-            self.result.ticks += 1
-            self.result.max_tilt_deg = max(self.result.max_tilt_deg,
-                                           math.degrees(tilt_rad(inp.follower.q_wxyz)))
-            if done:
-                break
-            if touchdown_since is not None and self._landed_on_pad():
-                await self._finish_touchdown()
-                break
-            if touchdown_since is not None \
-                    and t - touchdown_since > cfg.landing.touchdown_timeout_s:
-                self._event("touchdown_timeout", text="no touchdown seen: PX4 land")
-                await self._terminal("land")
-                break
-            if self._left_offboard(t):
-                break
-        self._loop_running = False
-        self.watchdog.disarm()
-        if periods:
-            self.result.loop_period_p99_ms = float(np.percentile(periods, 99) * 1000)
+        try:
+            await self.flight_loop.run()
+        finally:
+            self._loop_running = False
 
     def _left_offboard(self, t: float) -> bool:
-        """PX4 left OFFBOARD by itself (the watchdog's hold, COM_OF_LOSS_T, a GCS or RC switch):
-        it ignores our setpoints now, so the flight ends and PX4 keeps its mode. Without this
-        the loop went on "landing" for minutes against a vehicle in Hold (found by aaal faults:
-        loop frozen, offboard refused at q = 1)."""
-        mode = self.link.telemetry.flight_mode
-        if mode == "OFFBOARD":
-            self._t_not_offboard = None
-            self._offboard_seen = True
-            return False
-        if self._t_not_offboard is None:
-            self._t_not_offboard = t
-        if t - self._t_not_offboard < 0.1:  # one heartbeat's worth of doubt
-            return False
-        if not self._offboard_seen and t - self._t_not_offboard < 3.0:
-            return False  # right after DO_SET_MODE: the heartbeat may not show it yet
-        if not self.watchdog.fired:
-            self._final_action = f"px4:{mode}"  # PX4's failsafe or a pilot: leave it theirs
-        self.result.reason = self.result.reason or f"PX4 left offboard (mode {mode})"
-        self._event("offboard_lost", text=f"PX4 left offboard (mode {mode}): flight ended, "
-                    "PX4 keeps its mode", mode=mode)
-        return True
-
-    def _note_supervisor(self, out: SupervisorOutput) -> None:
-        name = out.action.name
-        if out.action != self._last_action or out.activated or out.cleared:
-            self._event("supervisor", text=f"{name}: " + ", ".join(r.message
-                                                                   for r in out.triggers),
-                        action=name, activated=[r.name for r in out.activated],
-                        cleared=[r.name for r in out.cleared])
-            if out.action != self._last_action:
-                self._action_counts[name] = self._action_counts.get(name, 0) + 1
-        self._last_action = out.action
-
-    async def _act(self, res: TickOutput) -> bool:
-        """Send what the tick decided; True when the flight is over."""
-        if res.setpoint is not None:
-            self.link.send_attitude(res.setpoint.q_wxyz, res.setpoint.thrust_norm)
-            return False
-        out = res.supervisor
-        assert out is not None  # only the supervisor withholds the setpoint
-        if out.action == Action.KILL:
-            self._event("kill", text="supervisor KILL: disarm")
-            await self._terminal("kill")
-            self.result.reason = self.result.reason or "kill: " + _reasons(out)
-        else:
-            self._event("land", text="supervisor LAND: PX4 land mode")
-            await self._terminal("land")
-            self.result.reason = self.result.reason or "abort: " + _reasons(out)
-        return True
+        return self.flight_loop.left_offboard(t)
 
     async def _terminal(self, action: str) -> None:
         """A vehicle command that ends the flight (land, kill, disarm, hold). The loop watchdog
@@ -488,37 +359,6 @@ class FlightApp:
         for task in self._tasks:
             if task.done() and not task.cancelled() and task.exception() is not None:
                 raise RuntimeError(f"task {task.get_name()} failed: {task.exception()!r}")
-
-    def _touchdown(self, rec: ControllerRecord, follower: FollowerState) -> None:
-        e = rec.e_p
-        self.result.touchdown_error_m = float(math.hypot(e[0], e[1]))
-        self.result.touchdown_vz_m_s = float(follower.v_enu_m_s[2]
-                                             - rec.target.v_enu_m_s[2])
-        if self._t_landing_start is not None:
-            self.result.landing_time_s = rec.t_s - self._t_landing_start
-        self._event("q2", text=f"q = 2: touchdown, planar error {self.result.touchdown_error_m:.3f}"
-                    " m", e_p=e)
-
-    def _landed_on_pad(self) -> bool:
-        tel = self.link.telemetry
-        return tel.landed_state == "ON_GROUND" or not tel.in_air
-
-    async def _finish_touchdown(self) -> None:
-        on_landed = self.cfg.vehicle.on_landed
-        self.result.landed = True
-        self.result.reason = self.result.reason or "landed"
-        self._event("landed", text=f"landed on the pad; {on_landed}")
-        await self._terminal(on_landed)
-
-    def _log(self, row: dict[str, Any]) -> None:
-        assert self.log is not None
-        self.log.tick(row)
-        vc = self.link.vehicle_clock  # PX4's boot-time offset: the log lines up with its .ulg
-        self.log.vehicle_clock(float(row["t_s"]), vc.offset_s, vc.resets)
-        if self.log.failed and not self._log_failure_told:
-            self._log_failure_told = True  # the operator must know the log stopped
-            if self.ground is not None:
-                self.ground.publish_event("log_failed", f"flight log stopped: {self.log.failed}")
 
     async def _shutdown(self) -> None:
         self._shut_down = True
@@ -549,7 +389,7 @@ class FlightApp:
         if self.external_vision is not None:
             self._event("external_vision_counters", text="external vision",
                         counters=asdict(self.external_vision.counters))
-        self.result.supervisor_actions = dict(self._action_counts)
+        self.result.supervisor_actions = dict(self.flight_loop.action_counts)
         with contextlib.suppress(Exception):
             self.result.source_counters = self.source.status().counters()
         if self.watchdog.fired:
@@ -564,6 +404,3 @@ class FlightApp:
         with contextlib.suppress(Exception):
             await self.link.close()
 
-
-def _reasons(out: SupervisorOutput) -> str:
-    return ", ".join(r.message for r in out.triggers) or out.action.name

@@ -126,13 +126,13 @@ class ReplayResult:
 
 def build_loop(meta: dict[str, Any], overrides: list[str], source: str):
     """The flight's ``ClosedLoop`` from its logged configuration, with ``--set`` overrides."""
-    from aaal_flight.core.controller import Controller
     from aaal_flight.follower.config import FlightConfig
+    from aaal_flight.loop.build import make_controller
     from aaal_flight.loop.tick import ClosedLoop
     from mocap.base.tomlconf import apply_overrides, build
     from safety.supervisor import Supervisor
     cfg = build(FlightConfig, apply_overrides(meta.get("config", {}), overrides), source=source)
-    return ClosedLoop(Controller(cfg.controller), Supervisor(cfg.safety),
+    return ClosedLoop(make_controller(cfg.controller), Supervisor(cfg.safety),
                       touchdown_thrust_frac=cfg.landing.touchdown_thrust_frac)
 
 

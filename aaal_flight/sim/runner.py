@@ -20,8 +20,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from aaal_flight.core.controller import Controller
 from aaal_flight.core.types import FollowerState, TargetMeasurement
+from aaal_flight.loop.build import make_controller
 from aaal_flight.loop.messages import LinkStatus, Setpoint, SourceStatus, TickInput
 from aaal_flight.loop.tick import ClosedLoop
 from aaal_flight.sim import success
@@ -141,7 +141,7 @@ def run_landing(scn: ScenarioConfig, rng: np.random.Generator | None = None,
     est.push(0.0, quad.state.p_enu_m, quad.state.v_enu_m_s, quad.state.q_wxyz)
     wind = Wind(scn.wind, rng)
     sensing = make_sensing(scn, rng)
-    loop = ClosedLoop(Controller(scn.controller),
+    loop = ClosedLoop(make_controller(scn.controller),
                       Supervisor(scn.safety.supervisor) if scn.safety.enabled else None)
     delivered: list[TargetMeasurement] = []  # measurements since the last control tick
     t_pose: float | None = None  # taking time of the last measurement delivered

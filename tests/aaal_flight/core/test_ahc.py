@@ -12,15 +12,18 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from aaal_flight.core.ahc import AHC, AHCConfig, observer_pair, theta_for_omega
+from aaal_flight.core.velocity_layer import VelocityLayer, VelocityLayerConfig
 from mocap.base.tomlconf import ConfigError, build
 from tests.aaal_flight.core.compensator_loop import disturbance, simulate
 from tests.conftest import examples
+
+VELOCITY = VelocityLayer(VelocityLayerConfig(k_v_per_s=(3.0, 3.0, 3.0)))  # the REF loop's γ_v
 
 ZERO3 = np.zeros(3)
 # The algorithm's reference design on the simple loop of compensator_loop (k_v 3, p 2:
 # docs/compensators.md §4); the shipped gains are designed for the PX4 plant (docs/control.md
 # §10) and are checked on it by the closed-loop tests.
-REF = {"observer_pole_rad_s": 2.0, "k_v_model_per_s": (3.0, 3.0, 3.0)}
+REF = {"observer_pole_rad_s": 2.0}
 T_END_S = 60.0
 # Convergence criterion: RMS of e_v over the last 10 s ≤ 1 % of the amplitude and ≤ ¼ of the
 # RMS over the first 10 s. Command bound: peak |â_d| ≤ 2.5 (A + |c|).
@@ -47,7 +50,7 @@ def test_that_one_step_of_eta_equals_the_matrix_exponential_with_zero_order_hold
     cfg = AHCConfig(**REF, k_c_per_s2=0.0, anti_windup=False)  # θ̂ frozen: η is a linear system
     a_o, b_o = observer_pair(cfg.observer_pole_rad_s)
     rng = np.random.default_rng(5)
-    comp = AHC(cfg)
+    comp = AHC(cfg, VELOCITY)
     comp.estimate(ZERO3)  # consume the start-up initialisation (ζ̂ = 0)
     for dt in rng.uniform(0.001, 0.05, size=5):
         eta0 = rng.normal(size=(3, 3))
@@ -56,7 +59,7 @@ def test_that_one_step_of_eta_equals_the_matrix_exponential_with_zero_order_hold
         comp.eta = eta0.copy()
         comp.a_d_hat = a_hat.copy()
         comp.advance(dt, e, ZERO3)
-        u = -np.array(cfg.k_v_model_per_s) * e - a_hat
+        u = -VELOCITY.k_v_per_s * e - a_hat
         # η̇ = A_o η + A_o b_o e − b_o u, inputs held over dt
         aug = np.zeros((5, 5))
         aug[:3, :3] = a_o
@@ -68,7 +71,7 @@ def test_that_one_step_of_eta_equals_the_matrix_exponential_with_zero_order_hold
 
 
 def _check_convergence(omega, amp, const, phase, tau_s, k_v_per_s=3.0):
-    comp = AHC(AHCConfig(**REF))
+    comp = AHC(AHCConfig(**REF), VELOCITY)
     dist = disturbance(const=const, amp=amp, omega=omega, phase=phase)
     run = simulate(comp, dist, T_END_S, tau_s=tau_s, k_v_per_s=k_v_per_s)
     amp = np.asarray(amp, dtype=float)
@@ -103,7 +106,7 @@ def test_that_the_frequency_estimate_error_is_the_sampling_s_first_order_bias():
                        phase=[0.0, 1.0, 2.0])
     err = {}
     for dt in (0.01, 0.005):
-        comp = AHC(AHCConfig())
+        comp = AHC(AHCConfig(), VELOCITY)
         simulate(comp, dist, T_END_S, tau_s=0.0, dt_s=dt)
         err[dt] = np.abs(comp.omega_hat_rad_s - omega)
         assert np.all(err[dt] <= OMEGA_BIAS_PER_S * dt), (dt, err[dt])
@@ -124,7 +127,7 @@ def test_that_an_unknown_frequency_anywhere_in_the_band_is_learned(omega, amp_sc
 
 @pytest.mark.parametrize("k_v_per_s", [1.5, 5.0])
 def test_that_a_controller_gain_other_than_the_modelled_one_still_converges(k_v_per_s):
-    # The AHC models γ_v with k_v_model = 3 1/s; the loop's gain differs (the mismatch only
+    # The AHC models γ_v with the default k_v = 3 1/s; the loop's gain differs (the mismatch only
     # enters through e_v, which vanishes at the equilibrium).
     omega = np.array([0.3, 1.2, 3.0])
     _check_convergence(omega, np.maximum(omega ** 2, 0.3), [0.4, -0.3, 0.8], [0.0, 1.0, 2.0],
@@ -134,7 +137,7 @@ def test_that_a_controller_gain_other_than_the_modelled_one_still_converges(k_v_
 def test_that_a_large_initial_error_does_not_kick_the_command():
     # The follower starts 2 m/s off its velocity reference with no disturbance: the model must
     # not read that error as one (η = 0 would give â_d = θ₂ ẽ_v = 3p · 2 = 12 m/s² at once).
-    comp = AHC(AHCConfig(**REF))
+    comp = AHC(AHCConfig(**REF), VELOCITY)
     e = np.full(3, 2.0)
     peak = 0.0
     e_prev = e
@@ -151,7 +154,7 @@ def test_that_a_large_initial_error_does_not_kick_the_command():
 
 def test_that_a_constant_disturbance_is_integrated_out():
     const = np.array([0.8, -0.5, 1.2])
-    run = simulate(AHC(AHCConfig(**REF)), disturbance(const=const), 30.0)
+    run = simulate(AHC(AHCConfig(**REF), VELOCITY), disturbance(const=const), 30.0)
     assert run.peak(0.0, 2.0).min() > 0.01
     assert run.peak(20.0, 30.0).max() <= 1e-3 * np.abs(const).max()
     np.testing.assert_allclose(run.a_d_hat[-1], const, atol=1e-3)
@@ -163,7 +166,7 @@ def test_that_a_constant_disturbance_is_integrated_out():
                                 st.lists(st.floats(-50.0, 50.0), min_size=3, max_size=3)),
                       min_size=1, max_size=60))
 def test_that_theta_hat_stays_in_its_box_under_adversarial_inputs(steps):
-    comp = AHC(AHCConfig(**REF))
+    comp = AHC(AHCConfig(**REF), VELOCITY)
     lo, hi = comp._theta_lo, comp._theta_hi
     for dt, e, x in steps:
         e = np.array(e)
@@ -178,7 +181,7 @@ def test_that_theta_hat_stays_in_its_box_under_adversarial_inputs(steps):
 
 def _saturating_run(anti_windup: bool, low_limit_m_s2: float = 1.0):
     dist = disturbance(const=[0.5, 0.0, 0.3], amp=2.0, omega=[0.8, 1.5, 2.5], phase=[0, 1, 2])
-    comp = AHC(AHCConfig(**REF, anti_windup=anti_windup))
+    comp = AHC(AHCConfig(**REF, anti_windup=anti_windup), VELOCITY)
     # The tilt limiter clamps the command to ±1 m/s² for 4 s, while the IM is still learning.
     return simulate(comp, dist, 70.0,
                     u_max=lambda t: low_limit_m_s2 if 30.0 <= t < 34.0 else 11.7)
@@ -200,7 +203,7 @@ def test_that_without_anti_windup_the_same_saturation_is_much_worse():
 
 
 def test_that_reset_returns_to_the_initial_state():
-    comp = AHC(AHCConfig(**REF))
+    comp = AHC(AHCConfig(**REF), VELOCITY)
     theta0 = comp.theta_hat.copy()
     for _ in range(100):
         comp.advance(0.01, np.full(3, 0.2), np.full(3, 0.5))

@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 from aaal_flight.core.config import CompensatorConfig, ControllerConfig, EstimatorConfig
-from aaal_flight.core.controller import Controller
 from aaal_flight.core.types import FollowerState, TargetMeasurement
+from aaal_flight.loop.build import make_controller
 from mocap.base.frames import quat_to_rotmat, tilt_rad
 from mocap.base.tomlconf import ConfigError, build
 from sim_stub.carrier import Carrier, CarrierConfig
@@ -20,7 +20,7 @@ def _fly(cfg: ControllerConfig, omega: float, t_end_s: float = 20.0):
     Returns the landing time, the last record, the relative velocity at touchdown and the
     largest tilt (deg) of the *commands* and of the u_a the law wanted before the limiter
     (the plant caps its own tilt, so its attitude would say nothing about the limiter)."""
-    ctl = Controller(cfg)
+    ctl = make_controller(cfg)
     car = Carrier(CarrierConfig(kind="circle", radius_m=1.0, omega_rad_s=omega, ramp_s=0.0))
     prm = QuadrotorParams()
     quad = Quadrotor(prm, QuadrotorState.hovering(prm, np.array([2.0, 0.0, 2.0])))
@@ -61,7 +61,7 @@ def test_that_po_lands_on_a_circling_carrier_with_ideal_sensing():
 def test_that_no_target_gives_a_level_hover_command():
     cfg = ControllerConfig(compensator=CompensatorConfig(kind="po"),
                            estimator=EstimatorConfig(kind="ideal"))
-    ctl = Controller(cfg)
+    ctl = make_controller(cfg)
     cmd, rec = ctl.step(FollowerState(0.0, np.zeros(3), np.zeros(3), np.array([1.0, 0, 0, 0])))
     assert np.isclose(tilt_rad(cmd.q_wxyz), 0.0)
     assert np.isclose(cmd.thrust_norm, cfg.vehicle.hover_thrust_norm)
@@ -71,7 +71,7 @@ def test_that_no_target_gives_a_level_hover_command():
 def test_that_the_initial_heading_is_held():
     yaw = 0.7
     q0 = np.array([math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2)])
-    ctl = Controller(ControllerConfig(compensator=CompensatorConfig(kind="po"),
+    ctl = make_controller(ControllerConfig(compensator=CompensatorConfig(kind="po"),
                                       estimator=EstimatorConfig(kind="ideal")))
     ctl.measure(TargetMeasurement(0.0, np.array([3.0, 1.0, 0.0]), np.array([1.0, 0.0, 0.0])))
     cmd, _ = ctl.step(FollowerState(0.0, np.zeros(3), np.zeros(3), q0))
@@ -102,7 +102,7 @@ def test_that_a_stale_carrier_estimate_stops_the_descent_and_the_landing():
     """Pad out of view: the estimate is dead reckoning; no touchdown on a ghost pad."""
     cfg = ControllerConfig(compensator=CompensatorConfig(kind="po"),
                            estimator=EstimatorConfig(kind="ideal"))
-    ctl = Controller(cfg)
+    ctl = make_controller(cfg)
     q0 = np.array([1.0, 0.0, 0.0, 0.0])
     ctl.measure(TargetMeasurement(0.0, np.zeros(3), np.zeros(3)))
     # right over the pad, just above h_a, approach mode: would land on the next step if fresh
@@ -116,18 +116,19 @@ def test_that_a_stale_carrier_estimate_stops_the_descent_and_the_landing():
     assert rec.q == 2
 
 
-def test_that_a_compensator_copy_of_the_velocity_layer_must_match():
-    with pytest.raises(ConfigError, match="k_v_model_per_s .* must equal velocity.k_v_per_s"):
-        build(ControllerConfig, {"velocity": {"k_v_per_s": [2.0, 2.0, 2.0]},
-                                 "compensator": {"kind": "shc"}}, source="s.toml",
-              prefix="controller")
-    build(ControllerConfig, {"velocity": {"k_v_per_s": [2.0, 2.0, 2.0]},
-                             "compensator": {"kind": "shc",
-                                             "shc": {"k_v_model_per_s": [2.0, 2.0, 2.0]}}})
+@pytest.mark.parametrize("kind", ["po", "shc", "ahc"])
+def test_that_the_compensator_works_on_the_controllers_own_velocity_layer(kind):
+    # one velocity layer, no copy of its gains to keep equal ("set both" is gone)
+    cfg = build(ControllerConfig, {"velocity": {"k_v_per_s": [2.0, 2.0, 2.0]},
+                                   "compensator": {"kind": kind}}, source="s.toml",
+                prefix="controller")
+    ctl = make_controller(cfg)
+    assert ctl.compensator.velocity is ctl.velocity
+    np.testing.assert_array_equal(ctl.velocity.k_v_per_s, [2.0, 2.0, 2.0])
 
 
 def _ctl():
-    return Controller(ControllerConfig(compensator=CompensatorConfig(kind="po"),
+    return make_controller(ControllerConfig(compensator=CompensatorConfig(kind="po"),
                                        estimator=EstimatorConfig(kind="kf")))
 
 

@@ -19,9 +19,11 @@ import numpy as np
 import pytest
 
 from aaal_flight.core.po import POConfig, ProjectionObserver
+from aaal_flight.core.velocity_layer import VelocityLayer, VelocityLayerConfig
 
 K_V = 3.0
 SAT = np.array([8.0, 8.0, 6.0])
+VELOCITY = VelocityLayer(VelocityLayerConfig((K_V,) * 3, (8.0, 8.0, 6.0)))
 DT = 1e-3
 
 
@@ -30,7 +32,7 @@ def gamma_v(e: np.ndarray) -> np.ndarray:
 
 
 def _po(cfg: POConfig | None = None) -> ProjectionObserver:
-    return ProjectionObserver(cfg or POConfig(), gamma_v)
+    return ProjectionObserver(cfg or POConfig(), VELOCITY)
 
 
 def _lyapunov_run(a_d, e0, a0, u_lim, n_steps):

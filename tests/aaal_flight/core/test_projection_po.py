@@ -7,7 +7,10 @@ from hypothesis import strategies as st
 
 from aaal_flight.core.po import POConfig, ProjectionObserver
 from aaal_flight.core.projection import proj, projected_step
+from aaal_flight.core.velocity_layer import VelocityLayer, VelocityLayerConfig
 from tests.conftest import examples
+
+VELOCITY = VelocityLayer(VelocityLayerConfig((3.0,) * 3, (8.0,) * 3))  # γ_v = clip(3 e, ±8)
 
 big = st.floats(-1e6, 1e6, allow_nan=False, allow_infinity=False)
 vec = st.tuples(big, big, big).map(np.array)
@@ -52,7 +55,7 @@ def test_that_a_small_outward_push_on_the_sphere_is_removed_too():
 
 
 def test_that_the_po_state_names_its_estimates_as_copies():
-    comp = ProjectionObserver(POConfig(), lambda e: 3.0 * e)
+    comp = ProjectionObserver(POConfig(), VELOCITY)
     comp.advance(0.01, np.array([1.0, 0.0, 0.0]), np.zeros(3))
     st = comp.state()
     assert set(st) == {"e_v_hat", "a_d_hat"}
@@ -97,8 +100,7 @@ def _double_integrator(comp, a_d, t_end=20.0, dt=0.01, k_v=3.0):
 
 def test_that_po_drives_e_v_to_zero_under_a_constant_disturbance():
     a_d = np.array([2.0, -1.5, 0.7])
-    gamma_v = lambda e: np.clip(3.0 * e, -8, 8)  # noqa: E731
-    e_v, a_hat = _double_integrator(ProjectionObserver(POConfig(), gamma_v), a_d)
+    e_v, a_hat = _double_integrator(ProjectionObserver(POConfig(), VELOCITY), a_d)
     assert np.linalg.norm(e_v) < 1e-3
     assert np.allclose(a_hat, a_d, atol=1e-2)
 
@@ -107,7 +109,7 @@ def test_that_po_with_the_seed_sign_of_gamma_v_diverges():
     # eq. (18) as printed (+γ_v): the same loop runs away, which is why the sign is corrected.
     a_d = np.array([2.0, 0.0, 0.0])
     gamma_v = lambda e: np.clip(3.0 * e, -8, 8)  # noqa: E731
-    comp = ProjectionObserver(POConfig(), gamma_v)
+    comp = ProjectionObserver(POConfig(), VELOCITY)
     e_v = np.array([0.1, 0.0, 0.0])
     dt = 0.01
     for _ in range(1000):

@@ -9,20 +9,23 @@ import pytest
 import scipy.linalg
 
 from aaal_flight.core.shc import SHC, SHCConfig
+from aaal_flight.core.velocity_layer import VelocityLayer, VelocityLayerConfig
 from mocap.base.tomlconf import ConfigError, build
 from tests.aaal_flight.core.compensator_loop import disturbance, simulate
+
+VELOCITY = VelocityLayer(VelocityLayerConfig(k_v_per_s=(3.0, 3.0, 3.0)))  # the REF loop's γ_v
 
 ZERO3 = np.zeros(3)
 # The algorithm's reference gains on the simple loop of compensator_loop (k_v 3:
 # docs/compensators.md §2); the shipped gains are designed for the PX4 plant (docs/control.md
 # §10) and are checked on it by the closed-loop tests.
-REF = {"k_c_max_per_s2": 8.0, "k_omega_per_s": 1.0, "k_v_model_per_s": (3.0, 3.0, 3.0)}
+REF = {"k_c_max_per_s2": 8.0, "k_omega_per_s": 1.0}
 
 
 @pytest.mark.parametrize("omega", [0.3, 1.0, 3.0])
 @pytest.mark.parametrize("jitter", [0.0, 0.5])
 def test_that_a_free_oscillator_keeps_its_amplitude_and_phase_over_60_s(omega, jitter):
-    comp = SHC(SHCConfig(**REF, omegas_rad_s=(omega,)))
+    comp = SHC(SHCConfig(**REF, omegas_rad_s=(omega,)), VELOCITY)
     comp.x_c[1, :] = 1.0  # the oscillator's first component, every axis
     rng = np.random.default_rng(7)
     t = 0.0
@@ -47,7 +50,7 @@ def test_that_one_step_equals_the_matrix_exponential_with_zero_order_hold():
     c_w = np.array([1.0, 1.0, 0.0, 1.0, 0.0])
     b = np.diag([k_i, k_c[0], k_c[0], k_c[1], k_c[1]]) @ c_w  # K_c C_wᵀ
     rng = np.random.default_rng(3)
-    comp = SHC(cfg)
+    comp = SHC(cfg, VELOCITY)
     for dt in rng.uniform(0.001, 0.05, size=5):
         x0 = rng.normal(size=(n, 3))
         e = rng.normal(size=3)
@@ -68,7 +71,7 @@ def test_that_one_step_equals_the_matrix_exponential_with_zero_order_hold():
 def test_that_a_known_harmonic_leaves_under_one_percent_after_six_periods(omega, tau_s):
     amp = 2.0
     period = 2 * math.pi / omega
-    run = simulate(SHC(SHCConfig(**REF, omegas_rad_s=(omega,))),
+    run = simulate(SHC(SHCConfig(**REF, omegas_rad_s=(omega,)), VELOCITY),
                    disturbance(const=[0.0, 0.0, 0.5], amp=amp, omega=omega, phase=[0, 1, 2]),
                    8 * period, tau_s=tau_s)
     first = run.peak(0.0, period).max()
@@ -80,7 +83,7 @@ def test_that_a_known_harmonic_leaves_under_one_percent_after_six_periods(omega,
 def test_that_two_known_harmonics_are_rejected_together():
     omegas = (1.0, 2.0)
     dist = disturbance(amp=[1.5, 1.0, 0.0], omega=[1.0, 2.0, 1.0], phase=[0.3, 0.0, 0.0])
-    run = simulate(SHC(SHCConfig(**REF, omegas_rad_s=omegas)), dist, 60.0, tau_s=0.1)
+    run = simulate(SHC(SHCConfig(**REF, omegas_rad_s=omegas), VELOCITY), dist, 60.0, tau_s=0.1)
     assert run.peak(0.0, 10.0)[:2].min() > 0.05
     assert run.peak(45.0, 60.0).max() <= 0.01 * 1.0
 
@@ -88,7 +91,7 @@ def test_that_two_known_harmonics_are_rejected_together():
 @pytest.mark.parametrize("omegas", [(), (1.0,)])
 def test_that_a_constant_disturbance_is_integrated_out(omegas):
     const = np.array([0.8, -0.5, 1.2])  # wind and hover-thrust mismatch
-    run = simulate(SHC(SHCConfig(**REF, omegas_rad_s=omegas)), disturbance(const=const), 40.0)
+    run = simulate(SHC(SHCConfig(**REF, omegas_rad_s=omegas), VELOCITY), disturbance(const=const), 40.0)
     assert run.peak(0.0, 2.0).min() > 0.05
     assert run.peak(30.0, 40.0).max() <= 1e-3 * np.abs(const).max()
     np.testing.assert_allclose(run.a_d_hat[-1], const, atol=1e-3)
@@ -96,7 +99,7 @@ def test_that_a_constant_disturbance_is_integrated_out(omegas):
 
 def _saturating_run(anti_windup: bool, low_limit_m_s2: float = 1.0):
     dist = disturbance(const=[0.5, 0.0, 0.3], amp=4.0, omega=1.0, phase=[0, 1, 2])
-    comp = SHC(SHCConfig(**REF, omegas_rad_s=(1.0,), anti_windup=anti_windup))
+    comp = SHC(SHCConfig(**REF, omegas_rad_s=(1.0,), anti_windup=anti_windup), VELOCITY)
     # The tilt limiter clamps the command to ±1 m/s² for 4 s (far below the 4.5 m/s² needed).
     run = simulate(comp, dist, 70.0,
                    u_max=lambda t: low_limit_m_s2 if 20.0 <= t < 24.0 else 11.7,
@@ -122,7 +125,7 @@ def test_that_without_anti_windup_the_same_saturation_is_worse():
 
 
 def test_that_reset_returns_to_zero():
-    comp = SHC(SHCConfig(**REF))
+    comp = SHC(SHCConfig(**REF), VELOCITY)
     for _ in range(50):
         comp.advance(0.01, np.ones(3), np.full(3, 0.5))
     assert np.abs(comp.estimate(np.ones(3))).max() > 0.0
@@ -132,7 +135,7 @@ def test_that_reset_returns_to_zero():
 
 
 def test_that_state_names_the_internal_model():
-    comp = SHC(SHCConfig(**REF, omegas_rad_s=(1.0, 2.0)))
+    comp = SHC(SHCConfig(**REF, omegas_rad_s=(1.0, 2.0)), VELOCITY)
     st = comp.state()
     assert st["x_c"].shape == (5, 3) and st["e_aw"].shape == (3,)
     np.testing.assert_array_equal(st["a_d_hat"], ZERO3)  # before any estimate
@@ -154,7 +157,7 @@ def test_that_the_config_loads_from_toml_and_refuses_bad_values():
     assert cfg.gains() == (1.0, (2.0, 4.0))  # k_I = min(2, 2·0.5), k_c = min(4, 4·Ω)
     for table, key in [({"omegas_rad_s": [0.0]}, "omegas_rad_s[0]"),
                        ({"omegas_rad_s": [1.0, 1.0]}, ""),
-                       ({"k_v_model_per_s": -1.0}, "k_v_model_per_s"),
+                       ({"k_i_max_per_s2": -1.0}, "k_i_max_per_s2"),
                        ({"k_c": 1.0}, "k_c")]:
         with pytest.raises(ConfigError) as exc:
             build(SHCConfig, table, source="f.toml")

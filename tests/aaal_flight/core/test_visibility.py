@@ -10,7 +10,6 @@ from hypothesis import strategies as st
 
 from aaal_flight.core.attitude_planner import VehicleModel, plan_attitude
 from aaal_flight.core.config import CompensatorConfig, ControllerConfig, EstimatorConfig
-from aaal_flight.core.controller import Controller
 from aaal_flight.core.types import FollowerState, TargetMeasurement
 from aaal_flight.core.visibility import (
     AcquisitionConfig,
@@ -22,6 +21,7 @@ from aaal_flight.core.visibility import (
     wide_axis_yaw,
 )
 from aaal_flight.estimation.motion_kf import MotionKF, MotionKFConfig, fit_harmonic
+from aaal_flight.loop.build import make_controller
 from mocap.base.frames import quat_to_rotmat
 from mocap.base.tomlconf import ConfigError, build
 from mocap.scene.pad import CameraModel
@@ -110,7 +110,7 @@ def _cfg(**acq) -> ControllerConfig:
 
 def _run(cfg: ControllerConfig, n: int = 60):
     """Pad moving at 2 m/s along +x from 0.3 m ahead of a hovering follower 1 m above it."""
-    ctl = Controller(cfg)
+    ctl = make_controller(cfg)
     out = []
     p_f, v_f = np.array([0.0, 0.0, 2.0]), np.zeros(3)
     for k in range(n):

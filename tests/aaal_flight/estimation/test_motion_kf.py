@@ -12,10 +12,11 @@ import numpy as np
 import pytest
 
 from aaal_flight.core.config import ControllerConfig, EstimatorConfig
-from aaal_flight.core.controller import Controller, make_estimator
 from aaal_flight.core.types import TargetMeasurement
+from aaal_flight.estimation.factory import make_estimator
 from aaal_flight.estimation.kf import KalmanFilter, KFConfig
 from aaal_flight.estimation.motion_kf import MotionKF, MotionKFConfig, transition
+from aaal_flight.loop.build import make_controller
 from mocap.base.tomlconf import ConfigError, build
 from tests.aaal_flight.estimation.harmonic import circle_track, closed_loop_lag
 
@@ -126,10 +127,10 @@ def test_that_a_gap_in_the_measurements_does_not_extrapolate_quadratically():
 def test_that_the_controller_builds_the_kind_and_feeds_acceleration_forward():
     for kind in ("ca", "harmonic"):
         cfg = ControllerConfig(estimator=EstimatorConfig(kind=kind))
-        est = make_estimator(cfg)
+        est = make_estimator(cfg.estimator)
         assert isinstance(est, MotionKF) and est.cfg.model == kind
         assert cfg.estimator.feeds_forward_accel
-        assert Controller(cfg)._ff_accel
+        assert make_controller(cfg)._ff_accel
     assert not EstimatorConfig(kind="kf").feeds_forward_accel
     assert not EstimatorConfig(kind="ca", accel_feedforward=False).feeds_forward_accel
     aise_off = EstimatorConfig(kind="aise")

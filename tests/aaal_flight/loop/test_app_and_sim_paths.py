@@ -10,9 +10,9 @@ from pathlib import Path
 
 import numpy as np
 
-from aaal_flight.core.controller import Controller
 from aaal_flight.follower.app import FlightApp
 from aaal_flight.follower.config import FlightConfig
+from aaal_flight.loop.build import make_controller
 from aaal_flight.loop.messages import SourceStatus, TickInput, TickOutput
 from aaal_flight.loop.tick import ClosedLoop
 from aaal_flight.sim import runner
@@ -80,7 +80,8 @@ def test_that_the_app_path_and_the_sim_path_give_identical_setpoints(monkeypatch
         source.now = inp.source
         for c in inp.operator_commands:
             app._operator_queue.put_nowait(c)
-        app_out.append(app.loop.step(app._tick_input(inp.t_s, app._operator_commands())))
+        fl = app.flight_loop  # the app's control loop: its input, then the same tick
+        app_out.append(app.loop.step(fl.tick_input(inp.t_s, fl.operator_commands())))
 
     assert len(app_out) == len(sim_out) > RESUME_AT
     for a, s in zip(app_out, sim_out, strict=True):
@@ -103,7 +104,7 @@ def test_that_the_sim_path_replayed_gives_the_setpoints_the_simulator_flew(monke
     """The recording is the simulator's own: replayed through a fresh tick, the same."""
     inputs, sim_out = record_simulated_landing(monkeypatch)
     scn = load_scenario(QUICK, SAFETY)
-    loop = ClosedLoop(Controller(scn.controller), Supervisor(scn.safety.supervisor))
+    loop = ClosedLoop(make_controller(scn.controller), Supervisor(scn.safety.supervisor))
     for inp, s in zip(inputs, sim_out, strict=True):
         r = loop.step(inp)
         np.testing.assert_array_equal(r.setpoint.q_wxyz, s.setpoint.q_wxyz)

@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 
 from aaal_flight.core.config import ControllerConfig
-from aaal_flight.core.controller import Controller
 from aaal_flight.core.types import FollowerState, TargetMeasurement
+from aaal_flight.loop.build import make_controller
 from aaal_flight.loop.messages import LinkStatus, SourceStatus, TickInput
 from aaal_flight.loop.tick import OPERATOR_COMMANDS, ClosedLoop, operator_of
 from safety.actions import Action, Operator, Reason
@@ -42,7 +42,7 @@ def tick_at(t: float, meas: bool, **kw) -> TickInput:
 
 def kf_loop() -> ClosedLoop:
     cfg = ControllerConfig()  # the KF needs a few updates to converge
-    return ClosedLoop(Controller(cfg), Supervisor(SafetyConfig()))
+    return ClosedLoop(make_controller(cfg), Supervisor(SafetyConfig()))
 
 
 def test_that_without_a_landing_start_the_supervisor_engages_once_the_estimator_converged():
