@@ -91,7 +91,8 @@ def test_that_two_known_harmonics_are_rejected_together():
 @pytest.mark.parametrize("omegas", [(), (1.0,)])
 def test_that_a_constant_disturbance_is_integrated_out(omegas):
     const = np.array([0.8, -0.5, 1.2])  # wind and hover-thrust mismatch
-    run = simulate(SHC(SHCConfig(**REF, omegas_rad_s=omegas), VELOCITY), disturbance(const=const), 40.0)
+    run = simulate(SHC(SHCConfig(**REF, omegas_rad_s=omegas), VELOCITY),
+                   disturbance(const=const), 40.0)
     assert run.peak(0.0, 2.0).min() > 0.05
     assert run.peak(30.0, 40.0).max() <= 1e-3 * np.abs(const).max()
     np.testing.assert_allclose(run.a_d_hat[-1], const, atol=1e-3)
