@@ -26,8 +26,9 @@ PURE_ROOMS = {
                          "mocap.base", "safety"),
     "safety": ("safety",),
 }
-# the simulator's world is imported only where the world is closed with the controller
-SIM_STUB_USERS = ("aaal_flight.sim", "aaal_flight.harness.dry_run")
+# the stand-in world is imported only where it is closed with the controller: the simulator
+# and the dry-run / fault-matrix harness (never the core or the flight path)
+SIM_STUB_USERS = ("aaal_flight.sim", "aaal_flight.harness")
 
 
 def _module(path: Path) -> str:
