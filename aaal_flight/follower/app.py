@@ -42,7 +42,7 @@ from aaal_flight.log.replay import (
     MEASUREMENT_TOPIC,
     encode_measurement,
 )
-from aaal_flight.log.writer import FlightLog, new_flight_dir
+from aaal_flight.log.writer import GROUND_COMMAND_TOPIC, FlightLog, new_flight_dir
 from aaal_flight.loop.build import make_controller
 from aaal_flight.loop.tick import ClosedLoop, operator_of
 from mocap.base.frames import quat_from_yaw, yaw_of
@@ -324,7 +324,13 @@ class FlightApp:
         """Operator commands since the last call: the ground link's, then the local queue's."""
         cmds: list[str] = []
         if self.ground is not None:
-            cmds += [c.kind.value for c in self.ground.take_commands()]
+            taken = self.ground.take_commands()
+            if self.log is not None:
+                for c in taken:  # the ground-link traffic: what the operator asked
+                    self.log.record(GROUND_COMMAND_TOPIC, c.t_received_s,
+                                    {"seq": c.seq, "kind": c.kind.value,
+                                     "t_received_s": c.t_received_s})
+            cmds += [c.kind.value for c in taken]
         if self._operator_queue is not None:
             while not self._operator_queue.empty():
                 cmds.append(str(self._operator_queue.get_nowait()))

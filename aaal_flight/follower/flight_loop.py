@@ -19,6 +19,7 @@ import numpy as np
 from aaal_flight.core.types import ControllerRecord, FollowerState
 from aaal_flight.follower.records import telemetry_sample, tick_row
 from aaal_flight.log.replay import TICK_INPUT_TOPIC, encode_tick
+from aaal_flight.log.writer import GROUND_TELEMETRY_TOPIC
 from aaal_flight.loop.messages import LinkStatus, TickInput, TickOutput
 from mocap.base.frames import tilt_rad
 from safety.actions import Action
@@ -99,9 +100,11 @@ class FlightLoop:
             if app.log is not None:
                 self._log(tick_row(inp, res, app.link.telemetry))
             if app.ground is not None:
-                app.ground.publish_telemetry(
-                    telemetry_sample(res, app.link.telemetry, cfg.controller,
-                                     app.controller.estimator.converged), t)
+                sample = telemetry_sample(res, app.link.telemetry, cfg.controller,
+                                          app.controller.estimator.converged)
+                if app.ground.publish_telemetry(sample, t) and app.log is not None:
+                    # the ground-link traffic: what the operator's console was sent
+                    app.log.record(GROUND_TELEMETRY_TOPIC, t, sample, copy=True)
             result.ticks += 1
             result.max_tilt_deg = max(result.max_tilt_deg,
                                       math.degrees(tilt_rad(inp.follower.q_wxyz)))

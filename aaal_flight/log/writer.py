@@ -16,6 +16,8 @@ A flight directory holds
     (``aaal.MocapSample``, every sample with its capture and receive times) and
     ``/camera/image`` (``foxglove.CompressedImage``, JPEG, every ``camera_frame_every``-th
     frame, stamped with its capture time);
+  - ``/ground/commands`` and ``/ground/telemetry`` (``aaal.Record``): the ground-link
+    traffic — each accepted operator command, each telemetry sample sent to the console;
   - ``/px4/clock`` (``aaal.VehicleClock``): PX4's boot-time offset (local − boot) as
     :class:`~aaal_flight.edges.vehicle_clock.VehicleClock` estimates it, so the log lines up
     with the vehicle's ``.ulg`` (``aaal report --ulog``).
@@ -61,6 +63,7 @@ META = "meta.json"
 TICK_TOPIC, EVENT_TOPIC, LOG_TOPIC = "/aaal/tick", "/aaal/events", "/aaal/log"
 FOLLOWER_TOPIC, CARRIER_TOPIC, TF_TOPIC = "/follower/pose", "/carrier/estimate", "/tf"
 CAMERA_TOPIC, CLOCK_TOPIC, MOCAP_PREFIX = "/camera/image", "/px4/clock", "/mocap/"
+GROUND_COMMAND_TOPIC, GROUND_TELEMETRY_TOPIC = "/ground/commands", "/ground/telemetry"
 
 _STOP = object()
 _WARN_KINDS = {"supervisor", "offboard_lost", "touchdown_timeout", "signal", "log_failed",
@@ -220,9 +223,11 @@ class FlightLog:
         self._put(("event", t_s, ev))
 
     def record(self, topic: str, t_s: float, payload: Mapping[str, Any],
-               schema: str = "aaal.Record") -> None:
-        """Any JSON record on ``topic`` (e.g. the replay's tick inputs). Not copied: the
-        caller hands over a payload it builds fresh and does not change again."""
+               schema: str = "aaal.Record", copy: bool = False) -> None:
+        """Any JSON record on ``topic`` (e.g. the replay's tick inputs). Not copied unless
+        ``copy``: the caller hands over a payload it builds fresh and does not change again."""
+        if copy:
+            payload = _jsonable(payload, _null)
         self._put(("record", t_s, (topic, schema, payload)))
 
     def mocap_sample(self, msg: Any) -> None:
