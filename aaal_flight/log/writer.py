@@ -43,7 +43,6 @@ result. A field that JSON cannot hold is written as its ``str()``; it never stop
 from __future__ import annotations
 
 import json
-import math
 import os
 import queue
 import threading
@@ -56,6 +55,14 @@ import numpy as np
 from mcap.writer import CompressionType, Writer
 
 from aaal_flight.log import schemas
+from aaal_flight.log.encode import (  # noqa: F401 - flatten, new_flight_dir: the log's API
+    Counted,
+    finite,
+    flatten,
+    jsonable,
+    new_flight_dir,
+    null,
+)
 from aaal_flight.log.reader import read_events, read_ticks  # noqa: F401 - the log's API
 
 FLIGHT = "flight.mcap"
@@ -69,77 +76,6 @@ _STOP = object()
 _WARN_KINDS = {"supervisor", "offboard_lost", "touchdown_timeout", "signal", "log_failed",
                "shutdown_land"}
 _ERROR_KINDS = {"error", "crash", "kill", "land", "aborted_before_flight"}
-
-
-def new_flight_dir(root: str | Path, label: str = "flight") -> Path:
-    """A fresh ``root/<UTC time>-<label>`` directory (a counter is appended if it exists)."""
-    stamp = time.strftime("%Y%m%dT%H%M%SZ", time.gmtime())
-    root = Path(root)
-    for n in range(1000):
-        d = root / (f"{stamp}-{label}" + (f"-{n}" if n else ""))
-        try:
-            d.mkdir(parents=True, exist_ok=False)
-            return d
-        except FileExistsError:
-            continue
-    raise RuntimeError(f"cannot create a flight directory under {root}")
-
-
-def _jsonable(v: Any, nonfinite: Callable[[float], Any] = str) -> Any:
-    """JSON-safe: arrays as lists, NaN/inf through ``nonfinite`` (text in events, null in the
-    tick row so plotting tools parse it)."""
-    if isinstance(v, np.ndarray):
-        return [_jsonable(x, nonfinite) for x in v.tolist()]
-    if isinstance(v, float | np.floating):
-        f = float(v)
-        return f if math.isfinite(f) else nonfinite(f)
-    if isinstance(v, np.integer | np.bool_):
-        return v.item()
-    if isinstance(v, Mapping):
-        return {str(k): _jsonable(x, nonfinite) for k, x in v.items()}
-    if isinstance(v, list | tuple):
-        return [_jsonable(x, nonfinite) for x in v]
-    return v
-
-
-def _null(_: float) -> None:
-    return None
-
-
-def flatten(prefix: str, v: Any, out: dict[str, Any]) -> None:
-    """Vectors become ``prefix_x/_y/_z`` (3) or ``prefix_w/_x/_y/_z`` (4) columns."""
-    if isinstance(v, np.ndarray | list | tuple) and len(v) in (3, 4):
-        names = "xyz" if len(v) == 3 else "wxyz"
-        for n, x in zip(names, v, strict=True):
-            out[f"{prefix}_{n}"] = float(x)
-    else:
-        out[prefix] = v
-
-
-class _Counted:
-    """The log file with its position counted, not asked of the OS: mcap's writer asks
-    ``tell()`` per chunk, which a pipe (or a stream to another machine) cannot answer."""
-
-    def __init__(self, fh: Any) -> None:
-        self._fh = fh
-        self._n = 0
-
-    def write(self, data: bytes) -> int:
-        self._fh.write(data)
-        self._n += len(data)
-        return len(data)
-
-    def tell(self) -> int:
-        return self._n
-
-    def flush(self) -> None:
-        self._fh.flush()
-
-    def fileno(self) -> int:
-        return self._fh.fileno()
-
-    def close(self) -> None:
-        self._fh.close()
 
 
 class FlightLog:
@@ -176,7 +112,7 @@ class FlightLog:
         self._channels: dict[str, int] = {}
         self._schemas: dict[str, int] = {}
         self._schema_json: dict[str, bytes] = {}
-        self._meta = _jsonable(dict(meta or {}))
+        self._meta = jsonable(dict(meta or {}))
         # a LiveView (aaal_flight/log/live.py): each message written is also served live
         self._live = live
         self.live_errors = 0
@@ -191,7 +127,7 @@ class FlightLog:
             fh.write(json.dumps(self._meta, indent=1))
             fh.flush()
             self._fsync(fh.fileno())
-        self._file = _Counted(open(self.dir / FLIGHT, "wb"))  # noqa: SIM115 - closed by _finish
+        self._file = Counted(open(self.dir / FLIGHT, "wb"))  # noqa: SIM115 - closed by _finish
         self._writer = Writer(self._file, chunk_size=self._chunk_size,
                               compression=CompressionType.ZSTD)
         self._writer.start(profile="", library="aaal")
@@ -216,7 +152,7 @@ class FlightLog:
     def event(self, kind: str, t_s: float, **fields: Any) -> None:
         """One event ``{"t_s", "kind", ...}`` (also a ``foxglove.Log`` line)."""
         try:  # encoded now, so later changes to the caller's data do not leak in
-            ev = json.loads(json.dumps(_jsonable({"t_s": t_s, "kind": kind, **fields}),
+            ev = json.loads(json.dumps(jsonable({"t_s": t_s, "kind": kind, **fields}),
                                        default=str))
         except (TypeError, ValueError) as exc:  # e.g. a circular structure: say so, go on
             ev = {"t_s": t_s, "kind": kind, "unencodable": str(exc)}
@@ -227,7 +163,7 @@ class FlightLog:
         """Any JSON record on ``topic`` (e.g. the replay's tick inputs). Not copied unless
         ``copy``: the caller hands over a payload it builds fresh and does not change again."""
         if copy:
-            payload = _jsonable(payload, _null)
+            payload = jsonable(payload, null)
         self._put(("record", t_s, (topic, schema, payload)))
 
     def mocap_sample(self, msg: Any) -> None:
@@ -362,7 +298,7 @@ class FlightLog:
         if kind == "tick":
             self._write_tick(t_s, body)
         elif kind == "event":
-            ev = _jsonable(body)
+            ev = jsonable(body)
             self._emit(EVENT_TOPIC, "aaal.Event", t_s, ev)
             k = str(body.get("kind"))
             level = (schemas.LOG_ERROR if k in _ERROR_KINDS else
@@ -371,15 +307,15 @@ class FlightLog:
                        schemas.log_entry(t_s, k, str(body.get("text", k)), level))
         elif kind == "record":
             topic, schema, payload = body
-            self._emit(topic, schema, t_s, _jsonable(payload, _null))
+            self._emit(topic, schema, t_s, jsonable(payload, null))
         elif kind == "mocap":
             m = body
-            self._emit(MOCAP_PREFIX + m.body, "aaal.MocapSample", t_s, _jsonable({
+            self._emit(MOCAP_PREFIX + m.body, "aaal.MocapSample", t_s, jsonable({
                 "body": m.body, "t_capture_s": m.t_capture_s, "t_receive_s": m.t_receive_s,
                 "p_enu_m": list(m.p_enu_m), "q_wxyz": list(m.q_wxyz),
                 "v_enu_m_s": None if m.v_enu_m_s is None else list(m.v_enu_m_s),
                 "quality": m.quality, "occluded": m.occluded, "seq": m.seq,
-                "publisher_id": m.publisher_id}, _null))
+                "publisher_id": m.publisher_id}, null))
         elif kind == "frame":
             import cv2
             seq, image = body
@@ -394,18 +330,18 @@ class FlightLog:
     def _write_tick(self, t_s: float, row: Mapping[str, Any]) -> None:
         if self._first_row_keys is None:
             self._first_row_keys = list(row)
-        clean = _jsonable({k: row.get(k) for k in self._first_row_keys}, _null)
+        clean = jsonable({k: row.get(k) for k in self._first_row_keys}, null)
         self._emit(TICK_TOPIC, "aaal.Tick", t_s, clean)
         self._pending_rows += 1
         p_f = [row.get(f"p_f_{a}") for a in "xyz"]
         q_f = [row.get(f"q_f_{a}") for a in "wxyz"]
-        if _finite(p_f) and _finite(q_f):
+        if finite(p_f) and finite(q_f):
             self._emit(FOLLOWER_TOPIC, "foxglove.PoseInFrame", t_s,
                        schemas.pose_in_frame(t_s, p_f, q_f))
             self._emit(TF_TOPIC, "foxglove.FrameTransform", t_s,
                        schemas.frame_transform(t_s, "follower", p_f, q_f))
         p_t = [row.get(f"p_t_{a}") for a in "xyz"]
-        if _finite(p_t):
+        if finite(p_t):
             self._emit(CARRIER_TOPIC, "foxglove.PoseInFrame", t_s,
                        schemas.pose_in_frame(t_s, p_t, (1.0, 0.0, 0.0, 0.0)))
             self._emit(TF_TOPIC, "foxglove.FrameTransform", t_s,
@@ -447,7 +383,3 @@ class FlightLog:
 
     def __exit__(self, *exc) -> None:
         self.close()
-
-
-def _finite(v: list) -> bool:
-    return all(isinstance(x, int | float) and math.isfinite(x) for x in v)
