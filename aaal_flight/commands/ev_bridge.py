@@ -8,6 +8,7 @@ import contextlib
 import json
 import signal
 import sys
+import time
 
 from aaal_flight.resources import arg_type
 
@@ -32,6 +33,23 @@ def register(subparsers) -> None:
     p.set_defaults(func=run)
 
 
+def _start_live(cfg):
+    """The live Foxglove view ([log.live] of the same config), or None (off, or it failed:
+    said on stderr; the bridge runs on without it)."""
+    if not cfg.log.live.enabled:
+        return None
+    from aaal_flight.log.live import LiveView
+    from aaal_flight.resources import MissingExtra
+    try:
+        live = LiveView(cfg.log.live, name="aaal ev-bridge")
+    except (MissingExtra, RuntimeError, OSError) as exc:
+        print(f"aaal ev-bridge: live view not started: {exc}", file=sys.stderr)
+        return None
+    print(f"ev-bridge: live view on ws://{cfg.log.live.host}:{live.port}", file=sys.stderr,
+          flush=True)
+    return live
+
+
 def run(args: argparse.Namespace) -> int:
     from aaal_flight.edges.ev_bridge import EvBridgeError, run_bridge
     from aaal_flight.follower.config import load_flight_config
@@ -41,7 +59,12 @@ def run(args: argparse.Namespace) -> int:
               "take its position from the mocap in this configuration", file=sys.stderr)
         return 2
 
+    live = _start_live(cfg)
+
     def show(st) -> None:
+        if live is not None:  # the operator's Foxglove sees the bridge's status live
+            live.publish_json("/ev_bridge/status", "aaal.Record", st.as_dict(),
+                              time.monotonic_ns())
         if args.json:
             print(json.dumps({"status": st.as_dict()}), flush=True)
         else:
@@ -63,6 +86,9 @@ def run(args: argparse.Namespace) -> int:
     except EvBridgeError as exc:
         print(f"aaal ev-bridge: {exc}", file=sys.stderr)
         return 1
+    finally:
+        if live is not None:
+            live.close()
     if args.json:
         print(json.dumps({"final": final.as_dict()}), flush=True)
     return 0

@@ -8,7 +8,8 @@ never 0.0.0.0 unless asked). The flight log's writer thread hands each message i
 the same topic, schema and JSON bytes — to :meth:`LiveView.publish`, so the control loop pays
 nothing more; the SDK sends to subscribed clients from its own threads and drops what a slow
 client cannot take. A server that cannot start (port taken, extra not installed) is told and
-the flight goes on without it.
+the flight goes on without it. ``aaal ev-bridge`` serves its status once a second
+(``/ev_bridge/status``) the same way.
 """
 
 from __future__ import annotations
@@ -53,6 +54,17 @@ class LiveView:
                                    context=self._ctx)
             self._channels[topic] = ch
         ch.log(data, log_time=log_time_ns)
+
+    def publish_json(self, topic: str, schema_name: str, payload: object,
+                     log_time_ns: int) -> None:
+        """One JSON message of one of the flight log's schemas (:mod:`aaal_flight.log.schemas`)
+        — for a process that serves live without a flight log (``aaal ev-bridge``)."""
+        import json
+
+        from aaal_flight.log.encode import jsonable, null
+        from aaal_flight.log.schemas import SCHEMAS
+        self.publish(topic, schema_name, json.dumps(SCHEMAS[schema_name]).encode(),
+                     json.dumps(jsonable(payload, null), default=str).encode(), log_time_ns)
 
     def close(self) -> None:
         self.server.stop()

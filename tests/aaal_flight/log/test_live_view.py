@@ -15,11 +15,19 @@ from tests.aaal_flight.follower.stub_world import in_process_world
 WANT = {"/aaal/tick", "/follower/pose", "/aaal/events"}
 
 
-async def _watch(app: FlightApp, got: dict[str, list], channels: dict[int, dict]) -> None:
-    while app.live is None:
+async def _watch(port, got: dict[str, list], channels: dict[int, dict],
+                 want: set[str] = WANT) -> None:
+    """Subscribe to ``want`` on the server at ``port()`` (None: not up yet) and collect."""
+    while port() is None:
         await asyncio.sleep(0.02)
-    url = f"ws://127.0.0.1:{app.live.port}"
-    async with websockets.connect(url, subprotocols=["foxglove.sdk.v1"]) as ws:
+    url = f"ws://127.0.0.1:{port()}"
+    for _ in range(200):  # a server in another process may not listen yet
+        try:
+            ws = await websockets.connect(url, subprotocols=["foxglove.sdk.v1"])
+            break
+        except OSError:
+            await asyncio.sleep(0.05)
+    async with ws:
         subscribed: dict[int, str] = {}
         async for frame in ws:
             if isinstance(frame, str):
@@ -29,7 +37,7 @@ async def _watch(app: FlightApp, got: dict[str, list], channels: dict[int, dict]
                 subs = []
                 for ch in msg["channels"]:
                     channels[ch["id"]] = ch
-                    if ch["topic"] in WANT:
+                    if ch["topic"] in want:
                         sid = len(subscribed) + 1
                         subscribed[sid] = ch["topic"]
                         subs.append({"id": sid, "channelId": ch["id"]})
@@ -46,7 +54,8 @@ async def test_that_a_websocket_client_receives_the_flight_live(tmp_path):
     channels: dict[int, dict] = {}
     async with in_process_world("log.live.enabled=true", "log.live.port=0") as (cfg, _):
         app = FlightApp(cfg, log_dir=tmp_path)
-        watcher = asyncio.create_task(_watch(app, got, channels))
+        watcher = asyncio.create_task(_watch(lambda: app.live and app.live.port, got,
+                                             channels))
         result = await app.run()
         await asyncio.sleep(0.2)
         watcher.cancel()
@@ -67,3 +76,30 @@ def test_that_the_live_view_is_off_by_default():
     from aaal_flight.follower.config import FlightConfig
     assert FlightConfig().log.live.enabled is False
     assert FlightConfig().log.live.host == "127.0.0.1"
+
+
+@pytest.mark.slow
+async def test_that_the_ev_bridge_serves_its_status_live(tmp_path):
+    from aaal_flight.harness.dry_run import BridgeProcess, bridge_overrides
+    from mocap.base.ports import free_tcp_port, free_udp_port
+    from tests.sim_stub.conftest import ARENA_EKF2_PARAMS
+    port = free_tcp_port()
+    async with in_process_world("external_vision.enabled=true", gps=False,
+                                params=ARENA_EKF2_PARAMS) as (cfg, f):
+        zport = int(cfg.mocap.zenoh.connect[0].rsplit(":", 1)[1])
+        bridge = BridgeProcess("configs/dry_run.toml", [
+            *bridge_overrides("follower", f.cfg.gcs_port, free_udp_port(), zport),
+            "log.live.enabled=true", f"log.live.port={port}"], 60.0)
+        await bridge.start()
+        got: dict[str, list] = {}
+        try:
+            watcher = asyncio.create_task(_watch(lambda: port, got, {}, {"/ev_bridge/status"}))
+            for _ in range(200):
+                if len(got.get("/ev_bridge/status", [])) >= 2:
+                    break
+                await asyncio.sleep(0.05)
+            watcher.cancel()
+        finally:
+            await bridge.stop()
+    status = [s for _, s in got["/ev_bridge/status"]]
+    assert len(status) >= 2 and "rate_hz" in status[-1] and "counters" in status[-1]
