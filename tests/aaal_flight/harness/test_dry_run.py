@@ -86,6 +86,14 @@ def test_that_a_camera_dry_run_lands_through_the_cli_and_prints_json(tmp_path):
     c = d["source_counters"]
     assert c["frames_detected"] > 50 and c["frames_state_held"] < 0.1 * c["frames_detected"]
     assert (tmp_path / d["log_dir"].split("/")[-1] / "report" / "top_view.png").exists()
+    # the camera's detections went to the estimator as measurements: the replay is exact too,
+    # every frame is kept, and the report overlays the stub PX4's own log
+    log_dir = tmp_path / d["log_dir"].split("/")[-1]
+    same = replay(log_dir)
+    assert same.ticks == d["ticks"] and same.max_setpoint_diff <= 1e-9
+    frames = sum(1 for _ in iter_messages(log_dir, ["/camera/image"]))
+    assert frames >= c["frames_processed"]
+    assert (log_dir / "report" / "px4_overlay.png").exists()
 
 
 def test_that_every_estimator_and_compensator_is_offered_by_the_cli():
