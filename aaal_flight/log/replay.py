@@ -113,6 +113,7 @@ class ReplayResult:
     overrides: list[str] = field(default_factory=list)
     max_setpoint_diff: float = 0.0  # largest |replayed − logged| over q and thrust
     setpoints_missing: int = 0  # ticks where one side sent a setpoint and the other did not
+    redetected: int = 0  # camera measurements detected again (--set camera.…)
     t_s: np.ndarray = field(default_factory=lambda: np.zeros(0))
     logged: np.ndarray = field(default_factory=lambda: np.zeros((0, 5)))  # q_wxyz, thrust
     replayed: np.ndarray = field(default_factory=lambda: np.zeros((0, 5)))
@@ -121,11 +122,13 @@ class ReplayResult:
     def as_dict(self) -> dict[str, Any]:
         return {"ticks": self.ticks, "measurements": self.measurements,
                 "overrides": self.overrides, "max_setpoint_diff": self.max_setpoint_diff,
+                "redetected": self.redetected,
                 "setpoints_missing": self.setpoints_missing}
 
 
 def build_loop(meta: dict[str, Any], overrides: list[str], source: str):
-    """The flight's ``ClosedLoop`` from its logged configuration, with ``--set`` overrides."""
+    """The flight's ``ClosedLoop`` from its logged configuration, with ``--set`` overrides,
+    and that configuration."""
     from aaal_flight.follower.config import FlightConfig
     from aaal_flight.loop.build import make_controller
     from aaal_flight.loop.tick import ClosedLoop
@@ -133,7 +136,7 @@ def build_loop(meta: dict[str, Any], overrides: list[str], source: str):
     from safety.supervisor import Supervisor
     cfg = build(FlightConfig, apply_overrides(meta.get("config", {}), overrides), source=source)
     return ClosedLoop(make_controller(cfg.controller), Supervisor(cfg.safety),
-                      touchdown_thrust_frac=cfg.landing.touchdown_thrust_frac)
+                      touchdown_thrust_frac=cfg.landing.touchdown_thrust_frac), cfg
 
 
 def replay(log: str | Path, overrides: list[str] | None = None,
@@ -146,18 +149,28 @@ def replay(log: str | Path, overrides: list[str] | None = None,
     meta = read_meta(log)
     if "config" not in meta:
         raise ValueError(f"{log}: no flight configuration in meta.json (not a flight log?)")
-    loop = build_loop(meta, overrides, f"{Path(log) / 'meta.json'} + --set")
+    loop, cfg = build_loop(meta, overrides, f"{Path(log) / 'meta.json'} + --set")
     res = ReplayResult(overrides=overrides)
     t, logged, replayed, q = [], [], [], []
+    fresh, t_first_tick = _redetected(log, cfg, overrides)
+    res.redetected = len(fresh)
+    k_fresh = 0
     msgs = iter_messages(log, [MEASUREMENT_TOPIC, TICK_INPUT_TOPIC])
     for m in tqdm(msgs, desc="replay", unit="msg", disable=not progress, leave=False):
         d = m.json()
         if m.topic == MEASUREMENT_TOPIC:
             meas, t_now = decode_measurement(d)
+            if t_first_tick is not None and meas.t_meas_s >= t_first_tick:
+                continue  # re-detected instead (below)
             loop.measure(meas, t_now_s=t_now)
             res.measurements += 1
             continue
-        out = loop.step(decode_tick(d))
+        inp = decode_tick(d)
+        while k_fresh < len(fresh) and fresh[k_fresh].t_now_s <= inp.t_s:
+            loop.measure(fresh[k_fresh].meas, t_now_s=fresh[k_fresh].t_now_s)
+            res.measurements += 1
+            k_fresh += 1
+        out = loop.step(inp)
         sp = out.setpoint
         mine = _setpoint_vec(None if sp is None else
                              {"q_wxyz": sp.q_wxyz, "thrust_norm": sp.thrust_norm})
@@ -176,3 +189,32 @@ def replay(log: str | Path, overrides: list[str] | None = None,
     if both.any():
         res.max_setpoint_diff = float(np.max(np.abs(res.replayed[both] - res.logged[both])))
     return res
+
+
+def _redetected(log: str | Path, cfg, overrides: list[str]):
+    """With ``--set camera.…`` on a camera flight: the frames from the first tick on detected
+    again (:mod:`aaal_flight.log.redetect`; the detections before it, which made the estimator
+    converge before offboard, stay the flight's own: no follower state is logged for them).
+    Returns ``(re-detected, t_first_tick)``, or ``([], None)``."""
+    from aaal_flight.log.reader import iter_messages
+    from aaal_flight.log.redetect import redetect, wants_redetect
+    if not wants_redetect(overrides) or cfg.source != "camera":
+        return [], None
+    frames, ticks, delays = [], [], []
+    for m in iter_messages(log, ["/camera/image", TICK_INPUT_TOPIC, MEASUREMENT_TOPIC]):
+        d = m.json()
+        if m.topic == "/camera/image":
+            frames.append(d)
+        elif m.topic == TICK_INPUT_TOPIC:
+            ticks.append(decode_tick(d).follower)
+        else:
+            meas, t_now = decode_measurement(d)
+            if t_now is not None:
+                delays.append(t_now - meas.t_meas_s)
+    if not ticks or not frames:
+        return [], None
+    t0 = ticks[0].t_s
+    frames = [f for f in frames
+              if f["timestamp"]["sec"] + f["timestamp"]["nsec"] * 1e-9 >= t0]
+    delay = float(np.median(delays)) if delays else 0.0
+    return redetect(frames, ticks, cfg.camera, delay), t0

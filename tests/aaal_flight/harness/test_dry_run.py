@@ -94,6 +94,10 @@ def test_that_a_camera_dry_run_lands_through_the_cli_and_prints_json(tmp_path):
     frames = sum(1 for _ in iter_messages(log_dir, ["/camera/image"]))
     assert frames >= c["frames_processed"]
     assert (log_dir / "report" / "px4_overlay.png").exists()
+    # a changed detector sees the logged frames again (--set camera.…): the pad is found in
+    # them as in flight (close to, not bit for bit: docs/flight-log.md "Replay")
+    again = replay(log_dir, ["camera.state_wait_s=0.03"])
+    assert again.ticks == d["ticks"] and again.redetected > 0.5 * c["frames_detected"]
 
 
 def test_that_every_estimator_and_compensator_is_offered_by_the_cli():
