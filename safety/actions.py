@@ -54,6 +54,7 @@ class Reason(enum.Enum):
     ESTIMATOR_NOT_CONVERGED = "target estimator has not converged"
     BATTERY_LOW = "battery low"
     BATTERY_CRITICAL = "battery critical"
+    BATTERY_UNKNOWN = "battery state unknown (not finite): the battery triggers cannot fire"
     LANDING_TIMEOUT = "no touchdown within the landing time"
     # operator and signals
     OPERATOR_HOLD = "operator asked to hold"

@@ -117,6 +117,9 @@ class WatchdogConfig:
     # ground link lost this long: LAND (GROUND_LINK_LOST_LONG). Longer than a landing takes
     # (10-20 s in the dry run), so a broker blip never aborts one under way.
     ground_link_land_s: float = field(default=30.0, metadata=_b(1.0, 3600.0))
+    # PX4 heartbeats at 1 Hz: three missed ones make the link lost (LINK_LOST), as does a dead
+    # telemetry task of the link (applied by the flight app to its link_ok)
+    heartbeat_lost_s: float = field(default=3.0, metadata=_b(0.5, 60.0))
 
     def __post_init__(self) -> None:
         p = []

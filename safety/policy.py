@@ -61,6 +61,7 @@ def rules(cfg: SafetyConfig) -> dict[Reason, Rule]:
         # A battery recovers its voltage when the load drops: do not let that clear it.
         Reason.BATTERY_LOW: Rule(Action.WARN, Clear.ON_DISARM),
         Reason.BATTERY_CRITICAL: latched,
+        Reason.BATTERY_UNKNOWN: recoverable(Action.WARN),
         Reason.LANDING_TIMEOUT: latched,
         Reason.OPERATOR_HOLD: Rule(Action.HOLD, Clear.ON_RESUME),
         Reason.OPERATOR_LAND: latched,

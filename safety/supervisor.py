@@ -137,6 +137,31 @@ class Supervisor:
                                         k_v_per_s=cfg.fallback.hold_k_v_per_s)
         return not geofence.inside_m(cfg.fence, *stop, floor=False) >= cfg.fence.margin_m
 
+    def prime(self, t_s: float, q_wxyz: object, thrust_norm: float) -> tuple[np.ndarray, float]:
+        """A setpoint sent before the supervisor engages (the hover pre-stream that PX4 needs
+        before offboard), through the static limits (tilt, thrust bounds; a garbage one becomes
+        level at hover thrust); returns it as sent, and remembers it as the previous setpoint.
+
+        Before, the pre-stream bypassed the supervisor and the first supervised tick had no
+        previous setpoint, so no rate limit: it could jump from the hover to any command. Now
+        the first tick is rate-limited from the last primed setpoint, over the time since.
+        Call it only before the first :meth:`step`."""
+        t = _float(t_s)
+        lim = self.cfg.limits
+        q, _ = _unit_quat(_floats(q_wxyz, 4))
+        thrust = _float(thrust_norm)
+        if q is None or not math.isfinite(thrust):
+            q, thrust = (1.0, 0.0, 0.0, 0.0), lim.hover_thrust_norm
+        tx, ty, yaw = attitude.decompose(*q, yaw_if_undefined=0.0)
+        sp = shape(Setpoint(tx, ty, yaw, thrust), None, 0.0, tilt_max_rad=self._tilt_max,
+                   thrust_min=lim.thrust_min_norm, thrust_max=lim.thrust_max_norm,
+                   tilt_rate_rad_s=self._tilt_rate, yaw_rate_rad_s=self._yaw_rate,
+                   thrust_rate_per_s=lim.thrust_rate_max_per_s).setpoint
+        self._prev = sp
+        if math.isfinite(t):
+            self._t_prev = t
+        return np.array(attitude.compose(sp.tx, sp.ty, sp.yaw)), sp.thrust
+
     def step(self, inp: SupervisorInput) -> SupervisorOutput:
         cfg, wd = self.cfg, self.cfg.watchdog
         conds: set[Reason] = set()
@@ -224,7 +249,10 @@ class Supervisor:
         if not inp.estimator_converged:
             conds.add(Reason.ESTIMATOR_NOT_CONVERGED)
         battery = _float(inp.battery_frac)
-        if battery < cfg.abort.battery_land_frac:  # NaN (unknown) compares false
+        if not math.isfinite(battery):
+            # a NaN compares false with both thresholds: say that they cannot fire
+            conds.add(Reason.BATTERY_UNKNOWN)
+        elif battery < cfg.abort.battery_land_frac:
             conds.add(Reason.BATTERY_CRITICAL)
         elif battery < cfg.abort.battery_warn_frac:
             conds.add(Reason.BATTERY_LOW)

@@ -376,6 +376,10 @@ class VehicleLink:
                    health_detail, status_text, ev_seen, connected):
             self._tasks.append(asyncio.create_task(fn(), name=f"telemetry-{fn.__name__}"))
 
+    def telemetry_tasks_alive(self) -> bool:
+        """True while every telemetry task still runs (each ends only by failing or cancel)."""
+        return bool(self._tasks) and not any(task.done() for task in self._tasks)
+
     async def wait_until(self, cond: Callable[[], bool], timeout_s: float, what: str,
                          missing: Callable[[], str] | None = None) -> None:
         """Wait for ``cond()``; on timeout the error names ``what`` and, from ``missing()``,

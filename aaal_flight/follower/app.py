@@ -40,7 +40,9 @@ from aaal_flight.follower.terminal import command_terminal
 from aaal_flight.follower.watchdog import LoopWatchdog
 from aaal_flight.log.replay import (
     MEASUREMENT_TOPIC,
+    PRESTREAM_TOPIC,
     encode_measurement,
+    encode_prestream,
 )
 from aaal_flight.log.writer import GROUND_COMMAND_TOPIC, FlightLog, new_flight_dir
 from aaal_flight.loop.build import make_controller
@@ -274,8 +276,14 @@ class FlightApp:
             self._event("takeoff", text=f"at {tel.p_enu_m[2]:.2f} m")
 
     def _hover_setpoint(self) -> tuple[np.ndarray, float]:
-        return (quat_from_yaw(yaw_of(self.link.telemetry.q_wxyz)),
-                self.cfg.controller.vehicle.hover_thrust_norm)
+        """The pre-stream before offboard: level hover, through the supervisor's limits (the
+        first supervised tick is then rate-limited from it)."""
+        t = self.clock()
+        q = quat_from_yaw(yaw_of(self.link.telemetry.q_wxyz))
+        thrust = self.cfg.controller.vehicle.hover_thrust_norm
+        if self.log is not None:  # aaal replay primes its supervisor the same way
+            self.log.record(PRESTREAM_TOPIC, t, encode_prestream(t, q, thrust), "aaal.Prestream")
+        return self.loop.prestream(t, q, thrust)
 
     async def _offboard(self) -> None:
         if self._start_gate is not None:

@@ -17,7 +17,12 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from aaal_flight.core.types import ControllerRecord, FollowerState
-from aaal_flight.follower.records import telemetry_sample, tick_row
+from aaal_flight.follower.records import (
+    link_alive,
+    telemetry_sample,
+    telemetry_time,
+    tick_row,
+)
 from aaal_flight.log.replay import TICK_INPUT_TOPIC, encode_tick
 from aaal_flight.log.writer import GROUND_TELEMETRY_TOPIC
 from aaal_flight.loop.messages import LinkStatus, TickInput, TickOutput
@@ -54,8 +59,9 @@ class FlightLoop:
         tel = app.link.telemetry
         return TickInput(
             t_s=t, follower=tel.follower_state(t), source=app.source.status(),
-            link=LinkStatus(t_telemetry_s=tel.t_position_s, armed=tel.armed,
-                            connected=tel.connected,
+            link=LinkStatus(t_telemetry_s=telemetry_time(tel), armed=tel.armed,
+                            connected=link_alive(tel, app.link.telemetry_tasks_alive(), t,
+                                                 app.cfg.safety.watchdog.heartbeat_lost_s),
                             ground_link_ok=True if app.ground is None else app.ground.connected,
                             battery_frac=tel.battery_frac, in_air=tel.in_air),
             operator_commands=commands,

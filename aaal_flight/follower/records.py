@@ -76,3 +76,22 @@ def telemetry_sample(res: TickOutput, tel: Telemetry, ctl: ControllerConfig,
             "supervisor_action": res.action.name,
             "supervisor_reason": "; ".join(r.message for r in out.triggers) if out else "",
             "p_enu_m": tel.p_enu_m}
+
+
+def telemetry_time(tel: Telemetry) -> float | None:
+    """The follower state's time for the watchdog: the *older* of its position and attitude
+    samples (None until both came). Before, only the position had a watchdog: a NaN or silent
+    attitude stream kept the last quaternion for ever (NaN and zero quaternions are not taken
+    by the link, so they age like silence)."""
+    if tel.t_position_s is None or tel.t_attitude_s is None:
+        return None
+    return min(tel.t_position_s, tel.t_attitude_s)
+
+
+def link_alive(tel: Telemetry, tasks_alive: bool, t_s: float, heartbeat_lost_s: float) -> bool:
+    """The MAVLink link as the supervisor's ``link_ok``: MAVSDK's connection state, a heartbeat
+    (the flight mode comes with each, ~1 Hz) within ``heartbeat_lost_s``, and every telemetry
+    task of the link still running (a dead one froze its part of the telemetry unnoticed)."""
+    fresh = tel.t_heartbeat_s is not None and t_s - tel.t_heartbeat_s <= heartbeat_lost_s
+    return bool(tel.connected and fresh and tasks_alive)
+

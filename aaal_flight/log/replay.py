@@ -27,6 +27,13 @@ from aaal_flight.loop.messages import LinkStatus, SourceStatus, TickInput, TickO
 
 MEASUREMENT_TOPIC = "/aaal/measurement"
 TICK_INPUT_TOPIC = "/aaal/tick_input"
+# the hover pre-stream before offboard, through the supervisor (ClosedLoop.prestream): the
+# first supervised tick is rate-limited from the last one, so the replay primes it too
+PRESTREAM_TOPIC = "/aaal/prestream"
+
+
+def encode_prestream(t_s: float, q_wxyz: Any, thrust_norm: float) -> dict[str, Any]:
+    return {"t_s": _f(t_s), "q_wxyz": _vec(q_wxyz), "thrust_norm": _f(thrust_norm)}
 
 
 def _f(x: float | None) -> float | str | None:
@@ -155,9 +162,12 @@ def replay(log: str | Path, overrides: list[str] | None = None,
     fresh, t_first_tick = _redetected(log, cfg, overrides)
     res.redetected = len(fresh)
     k_fresh = 0
-    msgs = iter_messages(log, [MEASUREMENT_TOPIC, TICK_INPUT_TOPIC])
+    msgs = iter_messages(log, [MEASUREMENT_TOPIC, TICK_INPUT_TOPIC, PRESTREAM_TOPIC])
     for m in tqdm(msgs, desc="replay", unit="msg", disable=not progress, leave=False):
         d = m.json()
+        if m.topic == PRESTREAM_TOPIC:
+            loop.prestream(float(d["t_s"]), _uvec(d["q_wxyz"]), float(d["thrust_norm"]))
+            continue
         if m.topic == MEASUREMENT_TOPIC:
             meas, t_now = decode_measurement(d)
             if t_first_tick is not None and meas.t_meas_s >= t_first_tick:

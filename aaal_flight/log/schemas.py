@@ -54,6 +54,7 @@ SCHEMAS: dict[str, dict[str, Any]] = {
     # what aaal replay feeds the closed loop (aaal_flight/log/replay.py)
     "aaal.TickInput": {"title": "aaal.TickInput", "type": "object"},
     "aaal.Measurement": {"title": "aaal.Measurement", "type": "object"},
+    "aaal.Prestream": {"title": "aaal.Prestream", "type": "object"},
 }
 
 # foxglove.Log levels

@@ -71,6 +71,14 @@ class ClosedLoop:
         self._converged_once = False
         self._t_engaged: float | None = None
 
+    def prestream(self, t_s: float, q_wxyz, thrust_norm: float):  # -> (q, thrust) as sent
+        """A setpoint sent before the landing sequence (the hover pre-stream before offboard):
+        through the supervisor's limits (:meth:`Supervisor.prime`), so the first supervised
+        tick is rate-limited from what was really sent. Without a supervisor, as given."""
+        if self.supervisor is None or self._t_engaged is not None:
+            return q_wxyz, thrust_norm
+        return self.supervisor.prime(t_s, q_wxyz, thrust_norm)
+
     def measure(self, meas: TargetMeasurement, t_now_s: float | None = None) -> bool:
         """A carrier measurement as it arrives (:meth:`Controller.measure`)."""
         return self.controller.measure(meas, t_now_s=t_now_s)

@@ -14,7 +14,7 @@ from mocap.base.frames import quat_from_yaw, quat_multiply, quat_to_rotmat, tilt
 from safety.actions import Action, Operator, Reason
 from safety.config import FenceConfig, SafetyConfig, WatchdogConfig
 from safety.supervisor import Supervisor
-from tests.safety.helpers import FakeClock, healthy
+from tests.safety.helpers import LEVEL, FakeClock, healthy
 
 
 def run(sup: Supervisor, clock: FakeClock, seconds: float, **changes):
@@ -318,3 +318,41 @@ def test_that_a_suspect_pose_stream_holds_before_touchdown_only(sup, clock):
     assert run(sup, clock, 1.0).action is Action.NONE  # clears after clear_hold_s of calm
     other = Supervisor(SafetyConfig())
     assert run(other, clock, 0.1, pose_suspect="jump", logic_q=2).action is not Action.HOLD
+
+
+def test_that_an_unknown_battery_is_said_not_silently_ignored(sup, clock):
+    # Before, a NaN battery compared false with both thresholds: no trigger at all.
+    out = run(sup, clock, 0.1, battery_frac=float("nan"))
+    assert Reason.BATTERY_UNKNOWN in out.triggers and out.action is Action.WARN
+    assert run(sup, clock, 1.0, battery_frac=0.9).action is Action.NONE
+
+
+def tilt_deg(q) -> float:  # noqa: ANN001
+    return math.degrees(tilt_rad(np.asarray(q, dtype=float)))
+
+
+def test_that_the_first_supervised_tick_is_rate_limited_from_the_prestream(clock):
+    # Before, the pre-stream bypassed the supervisor and the first tick had no previous
+    # setpoint: it could jump from the hover to any command in one step.
+    tilted = np.array([math.cos(0.2), math.sin(0.2), 0.0, 0.0])  # 22.9° roll
+    free = Supervisor(SafetyConfig())
+    out = free.step(healthy(clock.tick(), cmd_q_wxyz=tilted))
+    assert Reason.RATE_LIMITED not in out.triggers  # nothing to limit from
+    primed = Supervisor(SafetyConfig())
+    t0 = clock.tick()
+    q, thrust = primed.prime(t0, LEVEL, 0.5)
+    assert np.allclose(q, LEVEL) and thrust == 0.5
+    out = primed.step(healthy(t0 + 0.02, cmd_q_wxyz=tilted))
+    assert Reason.RATE_LIMITED in out.triggers
+    lim = SafetyConfig().limits
+    assert tilt_deg(out.q_wxyz) <= lim.tilt_rate_max_deg_s * 0.02 + 1e-6
+
+
+def test_that_the_prestream_goes_through_the_static_limits(clock):
+    sup = Supervisor(SafetyConfig())
+    flipped = np.array([math.cos(0.7), math.sin(0.7), 0.0, 0.0])  # 80°
+    q, thrust = sup.prime(clock.tick(), flipped, 5.0)
+    lim = SafetyConfig().limits
+    assert tilt_deg(q) <= lim.tilt_max_deg + 1e-6 and thrust == lim.thrust_max_norm
+    q, thrust = sup.prime(clock.tick(), [float("nan")] * 4, 0.5)
+    assert np.allclose(q, LEVEL) and thrust == lim.hover_thrust_norm

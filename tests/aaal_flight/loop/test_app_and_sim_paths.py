@@ -70,13 +70,16 @@ def test_that_the_app_path_and_the_sim_path_give_identical_setpoints(monkeypatch
     app._t_landing_start = inputs[0].t_s  # offboard: the landing sequence begins
     tel = app.link.telemetry
     tel.armed = tel.connected = True
+    # the telemetry is fed by hand below: no link tasks run, none died
+    monkeypatch.setattr(app.link, "telemetry_tasks_alive", lambda: True)
     app_out: list[TickOutput] = []
     for inp in inputs:
         for meas in inp.measurements:  # the pump delivers them as they arrive
             app.loop.measure(meas, t_now_s=inp.t_s)
         f = inp.follower
         tel.p_enu_m, tel.v_enu_m_s, tel.q_wxyz = f.p_enu_m, f.v_enu_m_s, f.q_wxyz
-        tel.t_position_s = inp.link.t_telemetry_s
+        tel.t_position_s = tel.t_attitude_s = inp.link.t_telemetry_s
+        tel.t_heartbeat_s, tel.battery_frac = inp.t_s, inp.link.battery_frac
         source.now = inp.source
         for c in inp.operator_commands:
             app._operator_queue.put_nowait(c)
