@@ -64,6 +64,12 @@ FAULTS: tuple[FaultSpec, ...] = (
               avoid=("app:FENCE_BREACH",)),
     FaultSpec("broker_down", "the MQTT broker (ground link) killed with SIGKILL",
               "WARN (GROUND_LINK_LOST); the landing goes on", ("app:GROUND_LINK_LOST",), 3.0),
+    FaultSpec("mavlink_foreign_sysid", "ATTITUDE_QUATERNION at 80° roll sent to the app as "
+              "system 1 / component 0 and as system 7 (a flood: 400 Hz each for 2 s, beside the "
+              "real 50 Hz stream)", "ignored and counted (vehicle.system_id/component_id): "
+              "no KILL, the landing goes on", ("app:landed",), 60.0,
+              avoid=("app:KILL", "app:ATTITUDE_FAILURE", "app:LAND"),
+              end_states=("disarmed_on_ground",)),
 )
 FAULTS_BY_NAME = {f.name: f for f in FAULTS}
 # The CI subset (tests/aaal_flight/harness/test_matrix_rows.py, ``aaal faults --ci``): one row per

@@ -4,6 +4,7 @@ carrier dragged off its trajectory."""
 from __future__ import annotations
 
 import dataclasses
+import math
 import time
 from collections import deque
 from collections.abc import Callable
@@ -139,3 +140,17 @@ class CarrierDrag:
         m.vx, m.vy = m.vx + self.speed * float(self.direction[1]), \
             m.vy + self.speed * float(self.direction[0])
         return m.pack(self._mav, force_mavlink1=False)
+
+
+def spoofed_attitude(roll_deg: float = 80.0) -> list[bytes]:
+    """ATTITUDE_QUATERNION packets at ``roll_deg`` (NED/FRD) from system 1 / component 0 and
+    from system 7 / component 1: what the app must ignore (it takes only the configured ids)."""
+    a = math.radians(roll_deg) / 2
+    out = []
+    for sysid, compid in ((1, 0), (7, 1)):
+        mav = mavlink.MAVLink(None, srcSystem=sysid, srcComponent=compid)
+        msg = mav.attitude_quaternion_encode(int(time.monotonic() * 1000) % 2**32,
+                                             math.cos(a), math.sin(a), 0.0, 0.0, 0.0, 0.0, 0.0)
+        out.append(msg.pack(mav))
+    return out
+

@@ -159,6 +159,19 @@ class MavlinkRelay:
                 v.p_enu_m = (float(m.y), float(m.x), -float(m.z))
             v.t_last_s = now
 
+    async def spoof_to_app(self, packets: list[bytes], rate_hz: float, duration_s: float) -> int:
+        """Send ``packets`` to the app at ``rate_hz`` for ``duration_s`` (bounded), each as its
+        own datagram beside the vehicle's stream, as another sender on the link would."""
+        n, period = 0, 1.0 / rate_hz
+        for _ in range(int(duration_s * rate_hz)):
+            if self._app_side is None or self._app_side.transport is None:
+                break
+            for pkt in packets:
+                self._app_side.transport.sendto(pkt, (self.host, self.app_port))
+                n += 1
+            await asyncio.sleep(period)
+        return n
+
     def send_mode_hold(self) -> None:
         """DO_SET_MODE AUTO_LOITER to the stub, as a second GCS (or an RC switch) would."""
         msg = self._gcs.command_long_encode(

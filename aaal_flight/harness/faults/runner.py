@@ -23,7 +23,7 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from aaal_flight.harness.faults.broker import FaultBroker
 from aaal_flight.harness.faults.catalogue import SOURCE_FAULTS, FaultSpec, RowResult
-from aaal_flight.harness.faults.injectors import CarrierDrag
+from aaal_flight.harness.faults.injectors import CarrierDrag, spoofed_attitude
 from aaal_flight.harness.faults.judge import judge, log_dir_of_row
 from aaal_flight.harness.faults.relay import MavlinkRelay
 from mocap.base.ports import free_tcp_port, free_udp_port, free_udp_port_pair
@@ -73,6 +73,7 @@ class RowFlight:
         self.relay = MavlinkRelay(stub_port, self.app_port)
         self.carrier_relay: MavlinkRelay | None = None
         self.drag: CarrierDrag | None = None
+        self.spoof_task: asyncio.Task | None = None  # mavlink_foreign_sysid
         self.carrier_url_port = carrier_port
         if spec.name == "fence_push":
             self.overrides += [f"safety.fence.x_max_m={mopts.fence_x_max_m}"]
@@ -158,6 +159,9 @@ class RowFlight:
             self.broker.kill()
         elif name == "fence_push" and self.drag is not None:
             self.drag.t_active = t
+        elif name == "mavlink_foreign_sysid":
+            self.spoof_task = asyncio.create_task(
+                self.relay.spoof_to_app(spoofed_attitude(80.0), 400.0, 2.0))
         self.progress(f"{name} q={self.q}: injected")
 
     async def _read_child(self) -> None:
