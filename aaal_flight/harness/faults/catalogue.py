@@ -64,6 +64,11 @@ FAULTS: tuple[FaultSpec, ...] = (
               avoid=("app:FENCE_BREACH",)),
     FaultSpec("broker_down", "the MQTT broker (ground link) killed with SIGKILL",
               "WARN (GROUND_LINK_LOST); the landing goes on", ("app:GROUND_LINK_LOST",), 3.0),
+    FaultSpec("mocap_future_stamp", "one carrier pose stamped 10⁶ s ahead with the real "
+              "publisher's id and next seq, from another Zenoh session",
+              "refused (future) and counted; the real stream goes on, the landing goes on",
+              ("app:landed",), 60.0, avoid=("app:POSE_LOST", "app:LAND"),
+              end_states=("disarmed_on_ground",)),
     FaultSpec("mavlink_foreign_sysid", "ATTITUDE_QUATERNION at 80° roll sent to the app as "
               "system 1 / component 0 and as system 7 (a flood: 400 Hz each for 2 s, beside the "
               "real 50 Hz stream)", "ignored and counted (vehicle.system_id/component_id): "

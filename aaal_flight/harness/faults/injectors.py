@@ -154,3 +154,39 @@ def spoofed_attitude(roll_deg: float = 80.0) -> list[bytes]:
         out.append(msg.pack(mav))
     return out
 
+
+def inject_future_stamp(zenoh_port: int, body: str = "pad", ahead_s: float = 1e6,
+                        timeout_s: float = 5.0) -> dict[str, object]:
+    """One pose of ``body`` stamped ``ahead_s`` in the future, with the real publisher's id
+    and next seq, from another Zenoh session on loopback (blocking; run it in a thread).
+
+    Learns the id from the stream itself (a spoofer on the network sees it too), then sends a
+    copy of the latest sample moved 1 m up with the far-future capture time."""
+    import dataclasses as dc
+    import threading
+
+    from mocap.streams.schema import KeyConfig, decode, encode
+    from mocap.streams.zenoh_io import loopback_config, open_session
+    keys = KeyConfig()
+    got: list = []
+    seen = threading.Event()
+
+    def on_sample(sample) -> None:  # noqa: ANN001 - a zenoh.Sample
+        if not got:
+            got.append(decode(sample.payload.to_bytes()))
+            seen.set()
+
+    session = open_session(loopback_config(listen_port=0, connect_ports=[zenoh_port]))
+    try:
+        sub = session.declare_subscriber(keys.pose_key(body), on_sample)
+        if not seen.wait(timeout_s):
+            return {"sent": 0}
+        sub.undeclare()
+        real = got[0]
+        fake = dc.replace(real, t_capture_s=real.t_capture_s + ahead_s, seq=(real.seq + 1) % 2**32,
+                          p_enu_m=(real.p_enu_m[0], real.p_enu_m[1], real.p_enu_m[2] + 1.0))
+        session.put(keys.pose_key(body), encode(fake))
+        return {"sent": 1, "publisher_id": real.publisher_id}
+    finally:
+        session.close()
+

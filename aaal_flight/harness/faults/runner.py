@@ -23,7 +23,11 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from aaal_flight.harness.faults.broker import FaultBroker
 from aaal_flight.harness.faults.catalogue import SOURCE_FAULTS, FaultSpec, RowResult
-from aaal_flight.harness.faults.injectors import CarrierDrag, spoofed_attitude
+from aaal_flight.harness.faults.injectors import (
+    CarrierDrag,
+    inject_future_stamp,
+    spoofed_attitude,
+)
 from aaal_flight.harness.faults.judge import judge, log_dir_of_row
 from aaal_flight.harness.faults.relay import MavlinkRelay
 from mocap.base.ports import free_tcp_port, free_udp_port, free_udp_port_pair
@@ -159,6 +163,9 @@ class RowFlight:
             self.broker.kill()
         elif name == "fence_push" and self.drag is not None:
             self.drag.t_active = t
+        elif name == "mocap_future_stamp":
+            self.spoof_task = asyncio.create_task(asyncio.to_thread(
+                inject_future_stamp, self.zenoh_port))
         elif name == "mavlink_foreign_sysid":
             self.spoof_task = asyncio.create_task(
                 self.relay.spoof_to_app(spoofed_attitude(80.0), 400.0, 2.0))
