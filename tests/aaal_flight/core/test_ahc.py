@@ -215,6 +215,20 @@ def test_that_reset_returns_to_the_initial_state():
     np.testing.assert_allclose(comp.omega_hat_rad_s, comp.cfg.omega_init_rad_s)
 
 
+def test_that_state_names_the_model_as_copies():
+    comp = AHC(AHCConfig())
+    comp.advance(0.01, np.full(3, 0.1), ZERO3)
+    a = comp.estimate(np.full(3, 0.1))
+    st = comp.state()
+    assert set(st) == {"eta", "theta_hat", "omega_hat", "e_aw", "a_d_hat"}
+    np.testing.assert_array_equal(st["a_d_hat"], a)
+    assert st["a_d_hat"].dtype == float
+    np.testing.assert_array_equal(st["omega_hat"], comp.omega_hat_rad_s)
+    for key, live in (("eta", comp.eta), ("theta_hat", comp.theta_hat), ("e_aw", comp.e_aw)):
+        np.testing.assert_array_equal(st[key], live)
+        assert st[key] is not live
+
+
 def test_that_the_config_loads_from_toml_and_refuses_bad_values():
     cfg = build(AHCConfig, {"observer_pole_rad_s": 3.0, "omega_max_rad_s": 5.0}, source="f.toml")
     assert cfg.observer_pole_rad_s == 3.0
