@@ -147,6 +147,14 @@ def run_target(target: Target, modules: list[str], max_children: int, keep: Path
     return parse_results(res.stdout), work
 
 
+def read_kept(work: Path) -> dict[str, dict[str, list[str]]]:
+    """The verdicts of a run kept with ``--keep`` (finished or not: unfinished mutants show
+    as ``not checked``, counted in ``other``)."""
+    res = subprocess.run([sys.executable, "-m", "mutmut", "results", "--all", "true"],
+                         cwd=work, env=_env(work), capture_output=True, text=True, check=False)
+    return parse_results(res.stdout)
+
+
 def survivor_diffs(work: Path, names: list[str]) -> str:
     out = []
     for name in names:
@@ -172,8 +180,16 @@ def main(argv: list[str] | None = None) -> int:
                     help="write every surviving mutant's diff (markdown) to FILE")
     ap.add_argument("--keep", type=Path, metavar="DIR",
                     help="make the mutated copies under DIR and keep them")
+    ap.add_argument("--read", type=Path, nargs="+", metavar="DIR",
+                    help="run nothing: summarise the copies kept by an earlier --keep run")
     ap.add_argument("--json", action="store_true", help="print a JSON list of results")
     args = ap.parse_args(argv)
+    if args.read:
+        rows = []
+        for work in args.read:
+            rows += summarise(read_kept(work))
+        _print(rows, args.json)
+        return 0
 
     targets = [t for t in TARGETS if not args.package or t.package in args.package]
     if args.module:
@@ -200,16 +216,20 @@ def main(argv: list[str] | None = None) -> int:
     if args.survivors:
         args.survivors.write_text("# Surviving mutants\n\n" + "\n".join(diffs),
                                   encoding="utf-8")
-    if args.json:
+    _print(rows, args.json)
+    return 0
+
+
+def _print(rows: list[dict], as_json: bool) -> None:
+    if as_json:
         print(json.dumps(rows, indent=1))
-        return 0
+        return
     print(f"{'module':40s} {'killed':>7s} {'survived':>9s} {'other':>6s} {'killed %':>9s}")
     for r in rows:
         n = r["killed"] + r["survived"]
         pct = 100.0 * r["killed"] / n if n else float("nan")
         print(f"{r['module']:40s} {r['killed']:7d} {r['survived']:9d} {r['other']:6d} "
               f"{pct:8.1f}%")
-    return 0
 
 
 if __name__ == "__main__":
