@@ -126,3 +126,39 @@ def test_that_the_markov_parameters_are_those_of_the_closed_loop_estimator(dt):
     expected = [c @ np.linalg.matrix_power(a_bar, i) @ b for i in range(6)]
     got = markov_parameters(dt, tuple(b), tuple(k), 6)
     np.testing.assert_allclose(got, expected, rtol=1e-12, atol=1e-18)
+
+
+def test_that_the_estimate_is_propagated_with_the_jerk_held():
+    # eq. (20) between measurements: p + τv + τ²a/2 + τ³d/6, v + τa + τ²d/2, a + τd
+    est = AISE(AISEConfig(r_d=1.0))
+    rng = np.random.default_rng(2)
+    for k in range(120):
+        t = k / 30
+        est.update(TargetMeasurement(t_meas_s=t, p_enu_m=np.array([0.3 * t ** 3, t, 0.0])
+                                     + rng.normal(0.0, 0.005, 3)))
+    e0, d = est.estimate(t), est.jerk_estimate_m_s3
+    assert np.abs(d).max() > 0.01  # the input estimate is in play
+    tau = 0.08
+    e = est.estimate(t + tau)
+    assert e.t_s == t + tau
+    np.testing.assert_allclose(e.p_enu_m, e0.p_enu_m + tau * e0.v_enu_m_s
+                               + tau ** 2 / 2 * e0.a_enu_m_s2 + tau ** 3 / 6 * d, atol=1e-12)
+    np.testing.assert_allclose(e.v_enu_m_s, e0.v_enu_m_s + tau * e0.a_enu_m_s2
+                               + tau ** 2 / 2 * d, atol=1e-12)
+    np.testing.assert_allclose(e.a_enu_m_s2, e0.a_enu_m_s2 + tau * d, atol=1e-12)
+
+
+def test_that_aise_starts_at_rest_and_counts_duplicates_and_out_of_order():
+    est = AISE(AISEConfig())
+    assert est.estimate(0.0) is None
+    y = np.array([1.0, -2.0, 3.5])
+    est.update(TargetMeasurement(t_meas_s=2.0, p_enu_m=y))
+    e = est.estimate(2.0)
+    np.testing.assert_array_equal(e.p_enu_m, y)
+    assert not e.v_enu_m_s.any() and not e.a_enu_m_s2.any() and est.n_updates == 1
+    est.update(TargetMeasurement(t_meas_s=2.0, p_enu_m=y + 0.01))  # same time: fused
+    assert est.n_updates == 2 and np.all(np.isfinite(est.estimate(2.0).p_enu_m))
+    for t in (1.0, 1.5):
+        est.update(TargetMeasurement(t_meas_s=t, p_enu_m=y))
+    assert est.n_updates == 2 and est.dropped_out_of_order == 2
+    assert not est.jerk_estimate_m_s3.any()  # no new sample, no regression step

@@ -117,3 +117,28 @@ def test_that_the_kf_is_consistent_nis_and_nees_within_their_chi2_bounds():
         assert inside.mean() >= 0.95, (dof, inside.mean(), avg.min(), avg.max())
         # and over the whole run (time-correlated samples: a loose ±10 % on the mean)
         assert abs(avg.mean() / dof - 1.0) < 0.1, (dof, avg.mean())
+
+
+def test_that_the_first_measurement_starts_the_filter_at_rest_with_its_own_covariance():
+    cfg = KFConfig(meas_noise_m=0.01, init_vel_std_m_s=3.0)
+    kf = KalmanFilter(cfg)
+    assert kf.estimate(0.0) is None and kf.covariance(0.0) is None
+    y = np.array([1.0, -2.0, 3.5])
+    kf.update(TargetMeasurement(t_meas_s=4.0, p_enu_m=y))
+    e = kf.estimate(4.0)
+    assert e.t_s == 4.0 and kf.n_updates == 1
+    np.testing.assert_array_equal(e.p_enu_m, y)
+    np.testing.assert_array_equal(e.v_enu_m_s, np.zeros(3))
+    np.testing.assert_array_equal(e.a_enu_m_s2, np.zeros(3))
+    np.testing.assert_allclose(kf.covariance(4.0), np.diag([0.01 ** 2, 3.0 ** 2]))
+
+
+def test_that_duplicates_are_fused_and_out_of_order_measurements_counted():
+    kf = KalmanFilter(KFConfig())
+    kf.update(TargetMeasurement(t_meas_s=1.0, p_enu_m=np.zeros(3)))
+    kf.update(TargetMeasurement(t_meas_s=1.0, p_enu_m=np.full(3, 0.01)))  # same time: fused
+    assert kf.n_updates == 2 and kf.dropped_out_of_order == 0
+    assert np.all(kf.estimate(1.0).p_enu_m > 0.0) and np.all(np.isfinite(kf.covariance(1.0)))
+    for t in (0.5, 0.7):
+        kf.update(TargetMeasurement(t_meas_s=t, p_enu_m=np.ones(3)))
+    assert kf.n_updates == 2 and kf.dropped_out_of_order == 2
