@@ -215,6 +215,38 @@ def test_that_reset_returns_to_the_initial_state():
     np.testing.assert_allclose(comp.omega_hat_rad_s, comp.cfg.omega_init_rad_s)
 
 
+def test_that_one_adaptation_step_is_the_normalised_gradient_of_eq_31():
+    # θ̂ᵢ += dt·k_c·ζ̂ᵢ·ẽ_v / (εᵢ² + Pᵢ) with εᵢ = ε₁·pⁱ⁻¹ (then the box), and the power
+    # Pᵢ += (1 − e^(−dt/T_P))(ζ̂ᵢ² − Pᵢ), with ζ̂ = η + b_o ẽ_v taken before the step
+    cfg = AHCConfig(anti_windup=False)
+    comp = AHC(cfg)
+    comp.estimate(ZERO3)  # consume the start-up initialisation
+    p, dt = cfg.observer_pole_rad_s, 0.01
+    comp.eta = np.array([[1e-4, -2e-4, 3e-4], [2e-4, 1e-4, -1e-4], [-1e-4, 3e-4, 2e-4]])
+    comp.power = np.array([[0.0, 1e-8, 4e-8], [0.0, 2e-8, 1e-7], [0.0, 1e-8, 3e-8]])
+    theta0 = comp.theta_hat.copy()
+    e = np.array([1e-4, -2e-4, 5e-5])
+    zeta = comp.eta.copy()
+    zeta[-1] += e
+    comp.advance(dt, e, ZERO3)
+    eps2 = (cfg.zeta_floor_m * p ** np.arange(3)) ** 2
+    step = dt * cfg.k_c_per_s2 * zeta * e / (eps2[:, None] + np.array(
+        [[0.0, 1e-8, 4e-8], [0.0, 2e-8, 1e-7], [0.0, 1e-8, 3e-8]]))
+    expected = np.clip(theta0 + step, comp._theta_lo, comp._theta_hi)
+    assert np.abs(expected[1:] - theta0[1:]).max() > 1e-6  # the step shows, inside the box
+    np.testing.assert_allclose(comp.theta_hat, expected, rtol=1e-12, atol=1e-15)
+    k_pow = -math.expm1(-dt / cfg.power_tau_s)
+    p0 = np.array([[0.0, 1e-8, 4e-8], [0.0, 2e-8, 1e-7], [0.0, 1e-8, 3e-8]])
+    np.testing.assert_allclose(comp.power, p0 + k_pow * (zeta ** 2 - p0), rtol=1e-12)
+
+
+def test_that_omega_init_may_sit_on_either_end_of_its_band():
+    assert AHCConfig(omega_init_rad_s=0.2).omega_init_rad_s == 0.2  # omega_min
+    assert AHCConfig(omega_init_rad_s=4.0).omega_init_rad_s == 4.0  # omega_max
+    with pytest.raises(ValueError, match="omega_min_rad_s <= omega_init_rad_s"):
+        AHCConfig(omega_init_rad_s=4.5)
+
+
 def test_that_state_names_the_model_as_copies():
     comp = AHC(AHCConfig())
     comp.advance(0.01, np.full(3, 0.1), ZERO3)
