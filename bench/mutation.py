@@ -127,6 +127,8 @@ def summarise(results: dict[str, dict[str, list[str]]]) -> list[dict]:
         killed = sum(len(v) for k, v in by.items() if k in KILLED)
         survived = sum(len(v) for k, v in by.items() if k in SURVIVED)
         other = sum(len(v) for k, v in by.items() if k not in KILLED | SURVIVED)
+        if killed == survived == 0 and set(by) == {"not checked"}:
+            continue  # generated but outside --module: not part of this run
         rows.append({"module": module, "killed": killed, "survived": survived,
                      "other": other})
     return rows
