@@ -150,7 +150,7 @@ def test_that_the_estimate_is_propagated_with_the_jerk_held():
 
 def test_that_aise_starts_at_rest_and_counts_duplicates_and_out_of_order():
     est = AISE(AISEConfig())
-    assert est.estimate(0.0) is None
+    assert est.estimate(0.0) is None and est.n_updates == 0
     y = np.array([1.0, -2.0, 3.5])
     est.update(TargetMeasurement(t_meas_s=2.0, p_enu_m=y))
     e = est.estimate(2.0)

@@ -122,7 +122,7 @@ def test_that_the_kf_is_consistent_nis_and_nees_within_their_chi2_bounds():
 def test_that_the_first_measurement_starts_the_filter_at_rest_with_its_own_covariance():
     cfg = KFConfig(meas_noise_m=0.01, init_vel_std_m_s=3.0)
     kf = KalmanFilter(cfg)
-    assert kf.estimate(0.0) is None and kf.covariance(0.0) is None
+    assert kf.estimate(0.0) is None and kf.covariance(0.0) is None and kf.n_updates == 0
     y = np.array([1.0, -2.0, 3.5])
     kf.update(TargetMeasurement(t_meas_s=4.0, p_enu_m=y))
     e = kf.estimate(4.0)
