@@ -218,8 +218,8 @@ def test_that_reset_returns_to_the_initial_state():
 def test_that_one_adaptation_step_is_the_normalised_gradient_of_eq_31():
     # θ̂ᵢ += dt·k_c·ζ̂ᵢ·ẽ_v / (εᵢ² + Pᵢ) with εᵢ = ε₁·pⁱ⁻¹ (then the box), and the power
     # Pᵢ += (1 − e^(−dt/T_P))(ζ̂ᵢ² − Pᵢ), with ζ̂ = η + b_o ẽ_v taken before the step
-    cfg = AHCConfig(anti_windup=False)
-    comp = AHC(cfg)
+    cfg = AHCConfig(**REF, anti_windup=False)
+    comp = AHC(cfg, VELOCITY)
     comp.estimate(ZERO3)  # consume the start-up initialisation
     p, dt = cfg.observer_pole_rad_s, 0.01
     comp.eta = np.array([[1e-4, -2e-4, 3e-4], [2e-4, 1e-4, -1e-4], [-1e-4, 3e-4, 2e-4]])
@@ -248,7 +248,7 @@ def test_that_omega_init_may_sit_on_either_end_of_its_band():
 
 
 def test_that_state_names_the_model_as_copies():
-    comp = AHC(AHCConfig())
+    comp = AHC(AHCConfig(**REF), VELOCITY)
     comp.advance(0.01, np.full(3, 0.1), ZERO3)
     a = comp.estimate(np.full(3, 0.1))
     st = comp.state()
