@@ -91,6 +91,27 @@ async def set_gps_global_origin(system, target_system: int, lat_deg: float, lon_
     await MavlinkDirectAsync(system).send_message(msg)
 
 
+
+async def bounded(awaitable, timeout_s: float):
+    """``await awaitable`` for at most ``timeout_s``, then :class:`TimeoutError` — without
+    waiting for its cancellation to finish. ``asyncio.wait_for`` waits for that, and a MAVSDK
+    call whose native side never answers does not finish cancelling: a flight hung for good
+    on a disarm after touchdown (seen in the suite under load). The abandoned call is
+    cancelled and left to end on its own."""
+    task = asyncio.ensure_future(awaitable)
+    done, _ = await asyncio.wait({task}, timeout=timeout_s)
+    if not done:
+        task.cancel()
+        task.add_done_callback(_quiet)
+        raise TimeoutError(f"no answer within {timeout_s:g} s")
+    return task.result()
+
+
+def _quiet(task: asyncio.Future) -> None:
+    """Retrieve an abandoned call's outcome so asyncio does not log it as never retrieved."""
+    if not task.cancelled():
+        task.exception()
+
 class VehicleLinkError(RuntimeError):
     """The vehicle could not be reached, refused a command, or failed a check."""
 
@@ -262,7 +283,7 @@ class VehicleLink:
         rate = self.cfg.telemetry_rate_hz
         for setter in (tel.set_rate_position_velocity_ned, tel.set_rate_attitude_quaternion):
             with contextlib.suppress(Exception):  # a vehicle may refuse; the defaults then apply
-                await asyncio.wait_for(setter(rate), self.cfg.command_timeout_s)
+                await bounded(setter(rate), self.cfg.command_timeout_s)
         t = self.telemetry
 
         # Position and attitude come raw (mavlink_direct) for their time_boot_ms: the history
@@ -431,7 +452,7 @@ class VehicleLink:
         for name in names:
             for getter in (param.get_param_float, param.get_param_int):
                 try:
-                    out[name] = float(await asyncio.wait_for(getter(name),
+                    out[name] = float(await bounded(getter(name),
                                                              self.cfg.command_timeout_s))
                     break
                 except Exception:  # noqa: BLE001 - wrong type or no answer: try the other
@@ -446,16 +467,16 @@ class VehicleLink:
         p = self.cfg.params
         timeout = self.cfg.command_timeout_s
         try:
-            await asyncio.wait_for(param.set_param_float("COM_OF_LOSS_T", p.com_of_loss_t_s),
+            await bounded(param.set_param_float("COM_OF_LOSS_T", p.com_of_loss_t_s),
                                    timeout)
-            await asyncio.wait_for(param.set_param_int("COM_OBL_RC_ACT", p.com_obl_rc_act),
+            await bounded(param.set_param_int("COM_OBL_RC_ACT", p.com_obl_rc_act),
                                    timeout)
             read = {
-                "COM_OF_LOSS_T": await asyncio.wait_for(
+                "COM_OF_LOSS_T": await bounded(
                     param.get_param_float("COM_OF_LOSS_T"), timeout),
-                "COM_OBL_RC_ACT": float(await asyncio.wait_for(
+                "COM_OBL_RC_ACT": float(await bounded(
                     param.get_param_int("COM_OBL_RC_ACT"), timeout)),
-                "MPC_THR_HOVER": await asyncio.wait_for(
+                "MPC_THR_HOVER": await bounded(
                     param.get_param_float("MPC_THR_HOVER"), timeout),
             }
         except Exception as exc:  # noqa: BLE001 - any failure here stops the flight
@@ -481,7 +502,7 @@ class VehicleLink:
         msg = MavlinkMessage(message_name="COMMAND_LONG", target_system_id=self._target_sys,
                              target_component_id=1, fields_json=json.dumps(fields))
         try:
-            ack = await asyncio.wait_for(self._direct.send_command(msg),
+            ack = await bounded(self._direct.send_command(msg),
                                          self.cfg.command_timeout_s)
         except TimeoutError:
             raise VehicleLinkError(f"no COMMAND_ACK for command {command} within "
@@ -497,7 +518,7 @@ class VehicleLink:
         from mavsdk.asyncio.plugins.action import ActionAsync
         action = ActionAsync(self.system)
         try:
-            await asyncio.wait_for(getattr(action, name)(), self.cfg.command_timeout_s)
+            await bounded(getattr(action, name)(), self.cfg.command_timeout_s)
         except Exception as exc:  # noqa: BLE001 - MAVSDK raises ActionError and timeouts
             raise VehicleLinkError(f"vehicle refused {name}: {exc}") from None
 
@@ -509,7 +530,7 @@ class VehicleLink:
         action = ActionAsync(self.system)
         alt = self.cfg.takeoff_altitude_m if altitude_m is None else altitude_m
         with contextlib.suppress(Exception):
-            await asyncio.wait_for(action.set_takeoff_altitude(alt), self.cfg.command_timeout_s)
+            await bounded(action.set_takeoff_altitude(alt), self.cfg.command_timeout_s)
         await self._action("takeoff")
 
     async def land(self) -> None:

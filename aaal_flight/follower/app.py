@@ -31,7 +31,7 @@ from aaal_flight.core.controller import Controller
 from aaal_flight.core.types import FollowerState
 from aaal_flight.edges.pose_sources import CameraSource, MocapSource, PoseSource, PoseSourceError
 from aaal_flight.edges.state_history import StateHistory
-from aaal_flight.edges.vehicle_link import VehicleLink, VehicleLinkError
+from aaal_flight.edges.vehicle_link import VehicleLink, VehicleLinkError, bounded
 from aaal_flight.follower.bringup import Bringup
 from aaal_flight.follower.config import FlightConfig
 from aaal_flight.follower.flight_loop import FlightLoop
@@ -389,7 +389,7 @@ class FlightApp:
             self._event("shutdown_land", text=f"flight ended in {tel.flight_mode} in the air: "
                         "PX4 land")
             with contextlib.suppress(Exception):
-                await asyncio.wait_for(self.link.land(), self.cfg.vehicle.command_timeout_s)
+                await bounded(self.link.land(), self.cfg.vehicle.command_timeout_s)
         for task in self._tasks:
             task.cancel()
         for task in self._tasks:

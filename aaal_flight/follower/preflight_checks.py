@@ -24,7 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
-from aaal_flight.edges.vehicle_link import VehicleLink, VehicleLinkError
+from aaal_flight.edges.vehicle_link import VehicleLink, VehicleLinkError, bounded
 from aaal_flight.follower.config import FlightConfig
 
 SAMPLE_S = 3.0  # how long the checklist watches telemetry and the mocap
@@ -229,14 +229,14 @@ async def restore_params(cfg: FlightConfig, log_dir: str | Path) -> dict[str, fl
         t = cfg.vehicle.command_timeout_s
         for name, v in before.items():
             try:  # PX4 declares each parameter INT32 or FLOAT: set it as it is declared
-                await asyncio.wait_for(param.get_param_int(name), t)
+                await bounded(param.get_param_int(name), t)
                 is_int = True
             except Exception:  # noqa: BLE001 - MAVSDK's ParamError (wrong type) or a timeout
                 is_int = False
             if is_int:
-                await asyncio.wait_for(param.set_param_int(name, int(round(v))), t)
+                await bounded(param.set_param_int(name, int(round(v))), t)
             else:
-                await asyncio.wait_for(param.set_param_float(name, float(v)), t)
+                await bounded(param.set_param_float(name, float(v)), t)
         return await link.read_params(tuple(before))
     finally:
         await link.close()

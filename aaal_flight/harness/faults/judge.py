@@ -73,8 +73,13 @@ def check_log(log_dir: str, killed: bool, t_kill_s: float | None = None) -> list
     else:
         if not kinds or kinds[-1] != "summary":
             problems.append("no summary event at the end")
-        t_last = max((float(e["t_s"]) for e in events if e.get("kind") not in ("summary",
-                      "shutdown_land")), default=None)
+        # the shutdown's own events come after the last tick by design, and so do the retries
+        # of a refused end-of-flight command (follower/terminal.py: on a dead link, land is
+        # tried three times, seconds each)
+        after_loop = ("summary", "shutdown_land", "terminal_refused", "terminal_escalated",
+                      "terminal_failed")
+        t_last = max((float(e["t_s"]) for e in events if e.get("kind") not in after_loop),
+                     default=None)
         if ticks and t_last is not None and t_last - ticks[-1] > 0.1 and "offboard" in kinds:
             problems.append(f"ticks end {t_last - ticks[-1]:.2f} s before the last event")
     if "offboard" in kinds and not ticks:

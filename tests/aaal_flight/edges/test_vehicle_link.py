@@ -50,7 +50,9 @@ async def test_that_offboard_requested_without_a_setpoint_stream_is_refused():
             await link.wait_healthy()
             await link.arm()
             await link.takeoff(1.5)
-            await link.wait_until(lambda: link.telemetry.flight_mode == "HOLD", 15, "take-off")
+            # HOLD at the take-off altitude: right after arming the mode still reads HOLD
+            await link.wait_until(lambda: link.telemetry.flight_mode == "HOLD"
+                                  and link.telemetry.p_enu_m[2] > 1.3, 15, "take-off")
             with pytest.raises(VehicleLinkError, match="refused OFFBOARD"):
                 await link.request_offboard()
             assert link.telemetry.flight_mode == "HOLD"
