@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import math
 
+from mocap.base.frames import quat_step_body_rates
 from sim_stub.px4_control import AttitudeControl, Px4Gains, RateControl
 from sim_stub.px4_mixer import Mixer
 
@@ -128,15 +129,5 @@ class Px4Rotors:
             dq = (ty + (izz - ixx) * yw * p) / iyy
             dr = (tz + (ixx - iyy) * p * r_) / izz
             p, r_, yw = p + dp * h, r_ + dq * h, yw + dr * h
-            # q ← q ⊗ exp(ω h / 2)
-            rn = math.sqrt(p * p + r_ * r_ + yw * yw) * h
-            if rn > 1e-15:
-                s = math.sin(rn / 2) / rn * h
-                dw, dx, dy, dz = math.cos(rn / 2), p * s, r_ * s, yw * s
-                w, x, y, z = (w * dw - x * dx - y * dy - z * dz,
-                              w * dx + x * dw + y * dz - z * dy,
-                              w * dy - x * dz + y * dw + z * dx,
-                              w * dz + x * dy - y * dx + z * dw)
-                nq = math.sqrt(w * w + x * x + y * y + z * z)
-                w, x, y, z = w / nq, x / nq, y / nq, z / nq
+            w, x, y, z = quat_step_body_rates((w, x, y, z), p, r_, yw, h)
         return (w, x, y, z), (p, r_, yw), sum(self.rotor_n)

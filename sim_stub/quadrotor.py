@@ -39,7 +39,7 @@ from typing import Literal
 
 import numpy as np
 
-from mocap.base.frames import quat_multiply, quat_normalize
+from mocap.base.frames import quat_multiply, quat_normalize, quat_step_body_rates
 from mocap.base.tomlconf import bounds, positive
 from sim_stub.estimate import LinkParams
 from sim_stub.px4_control import Px4Gains
@@ -264,17 +264,7 @@ class Quadrotor:
         wx = max(-rmax, min(rmax, wx))
         wy = max(-rmax, min(rmax, wy))
         wz = max(-ymax, min(ymax, wz))
-        # q ← q ⊗ exp(ω dt / 2)
-        rn = math.sqrt(wx * wx + wy * wy + wz * wz) * dt_s
-        if rn > 1e-15:
-            s = math.sin(rn / 2) / rn * dt_s
-            dw, dx, dy, dz = math.cos(rn / 2), wx * s, wy * s, wz * s
-            w, x, y, z = (w * dw - x * dx - y * dy - z * dz,
-                          w * dx + x * dw + y * dz - z * dy,
-                          w * dy - x * dz + y * dw + z * dx,
-                          w * dz + x * dy - y * dx + z * dw)
-            n = math.sqrt(w * w + x * x + y * y + z * z)
-            w, x, y, z = w / n, x / n, y / n, z / n
+        w, x, y, z = quat_step_body_rates((w, x, y, z), wx, wy, wz, dt_s)
 
         # --- thrust: linear through hover, T/W cap, first-order lag -------------------------
         if thrust_norm != self._thrust_key:

@@ -10,6 +10,8 @@ frame (``v_world = R(q) v_body``).
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 # v_ned = _M_NED_ENU @ v_enu ; the map is its own inverse.
@@ -136,3 +138,22 @@ def yaw_of(q_wxyz: np.ndarray) -> float:
 def quat_from_yaw(yaw_rad: float) -> np.ndarray:
     """Level attitude with the given heading about the world z axis."""
     return np.array([np.cos(yaw_rad / 2), 0.0, 0.0, np.sin(yaw_rad / 2)])
+
+
+def quat_step_body_rates(q_wxyz: tuple[float, float, float, float], wx: float, wy: float,
+                         wz: float, dt_s: float) -> tuple[float, float, float, float]:
+    """``q ⊗ exp(ω dt / 2)``, normalised: a body→world quaternion (scalar-first) turned for
+    ``dt_s`` at the body rates ``(wx, wy, wz)`` rad/s (body FLU). Plain floats, no numpy: the
+    plants call it at every physics step."""
+    w, x, y, z = q_wxyz
+    rn = math.sqrt(wx * wx + wy * wy + wz * wz) * dt_s
+    if rn <= 1e-15:
+        return w, x, y, z
+    s = math.sin(rn / 2) / rn * dt_s
+    dw, dx, dy, dz = math.cos(rn / 2), wx * s, wy * s, wz * s
+    w, x, y, z = (w * dw - x * dx - y * dy - z * dz,
+                  w * dx + x * dw + y * dz - z * dy,
+                  w * dy - x * dz + y * dw + z * dx,
+                  w * dz + x * dy - y * dx + z * dw)
+    n = math.sqrt(w * w + x * x + y * y + z * z)
+    return w / n, x / n, y / n, z / n
