@@ -123,6 +123,7 @@ class MocapSource:
         self._queue: asyncio.Queue | None = None
         self.t_pose_s: float | None = None
         self.recorder = None  # the flight log: every raw sample is kept (aaal replay)
+        self._extra_subs: list = []  # subscribe_body's: the log's, never the measurements'
 
     async def start(self) -> None:
         from mocap.streams.clock_sync import ClockServer
@@ -147,12 +148,25 @@ class MocapSource:
                     f"{self.cfg.wait_publisher_s:g} s (is the mocap bridge running?)")
             await asyncio.sleep(0.02)
 
+    def subscribe_body(self, body: str):
+        """Another body on this source's session, with the carrier's ingest checks (its own
+        subscriber, counters and queue: nothing of it reaches :meth:`drain`). For the flight
+        log's copy of the follower's own pose (:mod:`aaal_flight.log.own_pose`)."""
+        from mocap.streams.zenoh_io import checked_subscriber
+        if self._session is None:
+            raise PoseSourceError("mocap: subscribe_body before start")
+        sub = checked_subscriber(self._session, keys=self.cfg.zenoh.keys, bodies=[body],
+                                 clock=self.clock, cfg=self.cfg.plausibility)
+        self._extra_subs.append(sub)
+        return sub
+
     async def stop(self) -> None:
-        for obj in (self._sub, self._clock_server, self._session):
+        for obj in (*self._extra_subs, self._sub, self._clock_server, self._session):
             if obj is not None:
                 with contextlib.suppress(Exception):
                     obj.close()
         self._sub = self._clock_server = self._session = None
+        self._extra_subs = []
 
     def drain(self) -> list[TargetMeasurement]:
         out: list[TargetMeasurement] = []

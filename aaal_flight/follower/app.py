@@ -110,6 +110,7 @@ class FlightApp:
         self._final_action: str | None = None
         self._closers: list[Callable[[], object]] = []
         self.external_vision = None
+        self.own_pose = None  # the follower's own mocap pose, logged (log/own_pose.py)
         self._t_landing_start: float | None = None
         self.watchdog = LoopWatchdog(cfg.landing.loop_freeze_s, self._freeze_hold,
                                      land_after_s=cfg.landing.loop_frozen_land_s,
@@ -179,6 +180,7 @@ class FlightApp:
             self.bringup = Bringup(self)
             await self.bringup.run()
             await self._start_source()
+            self.own_pose = self.bringup.start_own_pose_log()  # logged, never flown on
             self._preflight()
             await self._arm_and_take_off()
             await self._offboard()
@@ -406,6 +408,9 @@ class FlightApp:
         self.result.supervisor_actions = dict(self.flight_loop.action_counts)
         with contextlib.suppress(Exception):
             self.result.source_counters = self.source.status().counters()
+        if self.own_pose is not None:
+            self.own_pose.drain()
+            self.result.follower_mocap = self.own_pose.counters()
         if self.watchdog.fired:
             self.result.supervisor_actions["WATCHDOG_HOLD"] = self.watchdog.fired
         if self.log is not None:

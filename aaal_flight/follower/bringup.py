@@ -143,6 +143,26 @@ class Bringup:
         self.app._event("ev_flowing", text=f"external vision flowing at "
                                            f"{self.ev_rate_hz():.0f} Hz ({ev.forwarder})")
 
+    def start_own_pose_log(self):
+        """The follower's own mocap pose into the flight log (:mod:`aaal_flight.log.own_pose`)
+        in a mocap flight: from the external-vision subscriber when there is one, else a
+        subscriber of its own on the mocap source's session. Returns the
+        :class:`~aaal_flight.log.own_pose.OwnPoseLog` (its task is the app's), or None."""
+        from aaal_flight.edges.pose_sources import MocapSource
+        from aaal_flight.log.own_pose import OwnPoseLog
+        app, body = self.app, self.cfg.external_vision.body
+        if app.log is None or (isinstance(app.source, MocapSource)
+                               and body == self.cfg.mocap.carrier_body):
+            return None  # the carrier's samples are logged already; never twice
+        sub = self.ev_sub
+        if sub is None and isinstance(app.source, MocapSource):
+            sub = app.source.subscribe_body(body)
+        if sub is None:
+            return None  # a camera flight without external vision: no mocap here
+        own = OwnPoseLog(sub, body, app.log)
+        app._tasks.append(asyncio.create_task(own.run(), name="own-pose-log"))
+        return own
+
     def latest_own_pose(self):
         if self.ev_sub is None:
             return None

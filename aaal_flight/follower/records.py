@@ -33,6 +33,9 @@ class FlightResult:
     # the pose source's counters at the end (frames processed/detected/skipped, detections
     # placed with a held attitude, mocap samples rejected …): the numbers behind "pose lost"
     source_counters: dict[str, int] = field(default_factory=dict)
+    # the follower's own mocap pose, logged beside the flight (aaal_flight/log/own_pose.py):
+    # samples logged and what the ingest checks refused; empty when there was none to read
+    follower_mocap: dict[str, int] = field(default_factory=dict)
 
     def as_dict(self) -> dict[str, Any]:
         return asdict(self)

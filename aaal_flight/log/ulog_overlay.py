@@ -7,7 +7,10 @@ offset nearest in time is used: it moves only by a reboot or the crystals' drift
 
 Overlaid: the attitude setpoint PX4 got against its attitude (tilt, and what the app logged as
 sent), the thrust setpoint against the app's, EKF2's position (``vehicle_local_position``, NED
-→ ENU) against the follower position the app used, and PX4's mode, failsafe flag and log
+→ ENU) against the mocap's pose of the follower (``/follower/mocap``,
+:mod:`aaal_flight.log.own_pose`) — or, in a log without it (a camera flight without external
+vision, a log from before it was kept), against the follower position the app used, which is
+EKF2's own estimate as PX4 sent it, and labelled so — and PX4's mode, failsafe flag and log
 messages.
 """
 
@@ -48,6 +51,22 @@ def clock_offsets(log_dir: str | Path) -> tuple[np.ndarray, np.ndarray]:
     return (np.array([r["t_s"] for r in rows]), np.array([r["offset_s"] for r in rows]))
 
 
+def follower_mocap(log_dir: str | Path) -> tuple[np.ndarray, np.ndarray] | None:
+    """``(t_capture_s, p_enu_m (n, 3))`` of the follower's own mocap pose in the log, or None."""
+    from aaal_flight.log.schemas import stamp_s
+    from aaal_flight.log.writer import FOLLOWER_MOCAP_TOPIC
+    t, p = [], []
+    for m in iter_messages(log_dir, [FOLLOWER_MOCAP_TOPIC]):
+        d = m.json()
+        pos = d["pose"]["position"]
+        t.append(stamp_s(d["timestamp"]))
+        p.append([pos["x"], pos["y"], pos["z"]])
+    if len(t) < 2:
+        return None
+    order = np.argsort(t, kind="stable")
+    return np.array(t)[order], np.array(p, dtype=float)[order]
+
+
 def to_local(t_boot_us: np.ndarray, clock: tuple[np.ndarray, np.ndarray]) -> np.ndarray:
     """PX4 boot times (µs) on the app's clock (s), each with the offset nearest in time."""
     t_boot = np.asarray(t_boot_us, dtype=float) * 1e-6
@@ -68,9 +87,10 @@ def _tilt_deg(q: np.ndarray) -> np.ndarray:
 
 def overlay(log_dir: str | Path, ulog_path: str | Path,
             out_dir: str | Path | None = None) -> tuple[Path, dict[str, float]]:
-    """Write ``px4_overlay.png``; returns its path and ``{"position_rms_m": …}``, the RMS of
-    EKF2's position against the app's follower position at the ticks (a check of the
-    alignment: both come from the same estimator)."""
+    """Write ``px4_overlay.png``; returns its path and ``{"position_rms_m": …,
+    "position_reference": "mocap" | "telemetry"}``: the RMS of EKF2's position against the
+    mocap's pose of the follower at its capture times when the log has it, else against the
+    app's follower position at the ticks (then only a check of the alignment: both are EKF2's)."""
     plt = figures.pyplot()
     ul = read_ulog(ulog_path)
     clock = clock_offsets(log_dir)
@@ -100,15 +120,24 @@ def overlay(log_dir: str | Path, ulog_path: str | Path,
         tl = to_local(lp["timestamp"], clock) - t0
         p = np.array([ned_to_enu(np.array(v)) for v in zip(lp["x"], lp["y"], lp["z"],
                                                              strict=True)])
+        mocap = follower_mocap(log_dir)
+        if mocap is not None:
+            t_ref, p_ref, ref = mocap[0] - t0, mocap[1], "mocap"
+            label = "mocap"
+        else:  # no mocap of the follower in this log: what the app got from PX4
+            t_ref, ref = t, "telemetry"
+            p_ref = np.column_stack([cols[f"p_f_{a}"] for a in "xyz"])
+            label = "app (PX4 telemetry, no mocap)"
         for i, a in enumerate("xyz"):
             ax[2].plot(tl, p[:, i], label=f"EKF2 {a}", lw=0.8)
-            ax[2].plot(t, cols[f"p_f_{a}"], "--", lw=0.8, label=f"app {a}")
-        inside = (t >= tl[0]) & (t <= tl[-1])
+            ax[2].plot(t_ref, p_ref[:, i], "--", lw=0.8, label=f"{label} {a}")
+        stats["position_reference"] = ref
+        inside = (t_ref >= tl[0]) & (t_ref <= tl[-1]) & np.isfinite(p_ref).all(axis=1)
         if inside.any():
-            err = np.column_stack([np.interp(t[inside], tl, p[:, i]) - cols[f"p_f_{a}"][inside]
-                                   for i, a in enumerate("xyz")])
+            err = np.column_stack([np.interp(t_ref[inside], tl, p[:, i]) - p_ref[inside, i]
+                                   for i in range(3)])
             stats["position_rms_m"] = float(np.sqrt(np.mean(np.sum(err ** 2, axis=1))))
-    ax[2].set_ylabel("position ENU [m]")
+    ax[2].set_ylabel(f"position ENU [m]\n(EKF2 vs {stats.get('position_reference', '-')})")
     if "vehicle_status" in ul:
         st = ul["vehicle_status"]
         ts = to_local(st["timestamp"], clock) - t0

@@ -12,6 +12,8 @@ A flight directory holds
     (``foxglove.FrameTransform``), drawn from the tick row for Foxglove's 3D panel;
   - ``/aaal/events`` (``aaal.Event``) and ``/aaal/log`` (``foxglove.Log``): mode changes,
     supervisor activations and clears with their reasons, vehicle commands, errors, summary;
+  - ``/follower/mocap`` (``foxglove.PoseInFrame``, with ``/tf`` ``follower_mocap``): the
+    mocap's pose of the follower itself, logged only (:mod:`aaal_flight.log.own_pose`);
   - raw inputs, so a flight can be re-run (``aaal replay``): ``/mocap/<body>``
     (``aaal.MocapSample``, every sample with its capture and receive times) and
     ``/camera/image`` (``foxglove.CompressedImage``, JPEG, every ``camera_frame_every``-th
@@ -71,6 +73,8 @@ TICK_TOPIC, EVENT_TOPIC, LOG_TOPIC = "/aaal/tick", "/aaal/events", "/aaal/log"
 FOLLOWER_TOPIC, CARRIER_TOPIC, TF_TOPIC = "/follower/pose", "/carrier/estimate", "/tf"
 CAMERA_TOPIC, CLOCK_TOPIC, MOCAP_PREFIX = "/camera/image", "/px4/clock", "/mocap/"
 GROUND_COMMAND_TOPIC, GROUND_TELEMETRY_TOPIC = "/ground/commands", "/ground/telemetry"
+# the follower's own mocap pose (aaal_flight/log/own_pose.py), and its /tf child frame
+FOLLOWER_MOCAP_TOPIC, FOLLOWER_MOCAP_FRAME = "/follower/mocap", "follower_mocap"
 
 _STOP = object()
 _WARN_KINDS = {"supervisor", "offboard_lost", "touchdown_timeout", "signal", "log_failed",
@@ -169,6 +173,11 @@ class FlightLog:
     def mocap_sample(self, msg: Any) -> None:
         """One raw mocap sample (a :class:`mocap.streams.schema.PoseMessage`)."""
         self._put(("mocap", msg.t_capture_s, msg))
+
+    def own_pose(self, msg: Any) -> None:
+        """One accepted mocap sample of the follower's own body (a ``PoseMessage``): kept as a
+        raw sample and as ``/follower/mocap`` + ``/tf``; never fed to the control loop."""
+        self._put(("own", msg.t_capture_s, msg))
 
     def camera_frame(self, t_capture_s: float, seq: int, image: np.ndarray) -> None:
         """One raw camera frame (encoded as JPEG in the writer thread)."""
@@ -308,7 +317,7 @@ class FlightLog:
         elif kind == "record":
             topic, schema, payload = body
             self._emit(topic, schema, t_s, jsonable(payload, null))
-        elif kind == "mocap":
+        elif kind in ("mocap", "own"):
             m = body
             self._emit(MOCAP_PREFIX + m.body, "aaal.MocapSample", t_s, jsonable({
                 "body": m.body, "t_capture_s": m.t_capture_s, "t_receive_s": m.t_receive_s,
@@ -316,6 +325,12 @@ class FlightLog:
                 "v_enu_m_s": None if m.v_enu_m_s is None else list(m.v_enu_m_s),
                 "quality": m.quality, "occluded": m.occluded, "seq": m.seq,
                 "publisher_id": m.publisher_id}, null))
+            p, q = list(m.p_enu_m), list(m.q_wxyz)
+            if kind == "own" and not m.occluded and finite(p) and finite(q):
+                self._emit(FOLLOWER_MOCAP_TOPIC, "foxglove.PoseInFrame", t_s,
+                           schemas.pose_in_frame(t_s, p, q))
+                self._emit(TF_TOPIC, "foxglove.FrameTransform", t_s,
+                           schemas.frame_transform(t_s, FOLLOWER_MOCAP_FRAME, p, q))
         elif kind == "frame":
             import cv2
             seq, image = body

@@ -59,6 +59,9 @@ async def test_that_a_mocap_dry_run_lands_on_the_circling_carrier(tmp_path):
     assert speed > 0.4
     # every mocap sample the app received is kept, and the layouts plot what the log has
     assert sum(1 for _ in iter_messages(f.log_dir, ["/mocap/pad"])) > 5 * f.ticks // 10
+    # ... and the follower's own mocap pose (PX4 on external vision: the EV subscriber's)
+    n_own = sum(1 for _ in iter_messages(f.log_dir, ["/follower/mocap"]))
+    assert n_own == f.follower_mocap["logged"] > 5 * f.ticks // 10, f.follower_mocap
     _check_layouts_against(f.log_dir)
     # the logged inputs through the same tick again: the setpoints to the last bit
     same = replay(f.log_dir)

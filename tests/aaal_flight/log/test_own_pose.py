@@ -1,0 +1,70 @@
+"""The follower's own mocap pose in the flight log: through the carrier's ingest checks (real
+Zenoh on loopback), refused samples counted and never logged."""
+
+import asyncio
+import math
+import time
+
+import numpy as np
+
+from aaal_flight.log.own_pose import OwnPoseLog
+from aaal_flight.log.reader import iter_messages
+from aaal_flight.log.schemas import stamp_s
+from aaal_flight.log.writer import FOLLOWER_MOCAP_TOPIC, FlightLog
+from mocap.base.frames import quat_from_yaw
+from mocap.base.ports import free_tcp_port
+from mocap.streams.schema import KeyConfig
+from mocap.streams.zenoh_io import (
+    PosePublisher,
+    checked_subscriber,
+    loopback_config,
+    open_session,
+)
+from tests.mocap.conftest import wait_until
+
+
+async def test_that_only_checked_follower_samples_are_logged_and_the_refused_counted(tmp_path):
+    port = free_tcp_port()
+    session = open_session(loopback_config(listen_port=port))
+    sub = checked_subscriber(session, keys=KeyConfig(), bodies=["follower"])
+    pub_s = open_session(loopback_config(connect_ports=[port]))
+    pub = PosePublisher(pub_s, "follower")
+    log = FlightLog(tmp_path / "f")
+    own = OwnPoseLog(sub, "follower", log)
+    sent = []
+    try:
+        assert wait_until(lambda: pub.matched, 5.0)
+        for k in range(20):
+            t = time.monotonic()
+            kind = (None, "jump", "flip", "future")[k % 4]
+            p = (8.0, 0.0, 1.0) if kind == "jump" else (1.0 + 0.001 * k, 0.0, 1.0)
+            q = tuple(quat_from_yaw(math.pi)) if kind == "flip" else (1.0, 0.0, 0.0, 0.0)
+            pub.publish(t + (30.0 if kind == "future" else 0.0), p, q)
+            if kind is None:
+                sent.append((t, p))
+            await asyncio.sleep(0.02)
+            own.drain()
+        pub_s.put("aaal/mocap/follower/pose", b"garbage")  # hostile bytes: counted, not logged
+        assert wait_until(lambda: sub.counters().malformed == 1, 5.0)
+        await asyncio.sleep(0.1)
+        own.drain()
+    finally:
+        pub.close()
+        pub_s.close()
+    c = own.counters()
+    log.close()
+    sub.close()
+    session.close()
+    assert c["logged"] == len(sent) == 5 and c["errors"] == 0, c
+    assert c["rejected"] == 10 and c["future"] == 5 and c["malformed"] == 1, c
+    poses = [m.json() for m in iter_messages(tmp_path / "f", [FOLLOWER_MOCAP_TOPIC])]
+    raw = [m.json() for m in iter_messages(tmp_path / "f", ["/mocap/follower"])]
+    tf = [m.json() for m in iter_messages(tmp_path / "f", ["/tf"])]
+    assert len(poses) == len(raw) == len(tf) == len(sent)
+    # only the good samples, at their capture times: never the jump, the flip or +30 s
+    for d, r, (t, p) in zip(poses, raw, sent, strict=True):
+        assert abs(stamp_s(d["timestamp"]) - t) < 1e-6
+        pos = d["pose"]["position"]
+        assert np.allclose([pos["x"], pos["y"], pos["z"]], p)
+        assert r["t_capture_s"] == t and r["t_receive_s"] >= t
+    assert {x["child_frame_id"] for x in tf} == {"follower_mocap"}
