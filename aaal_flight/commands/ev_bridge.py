@@ -21,7 +21,8 @@ def register(subparsers) -> None:
         "follower's mocap pose ([external_vision] body) as ODOMETRY EKF2 fuses, sets the global "
         "origin once PX4 has a local position, and routes the flight app and QGC through itself "
         "(forward_urls). Runs until Ctrl-C/SIGTERM (or --duration); keep it running while the "
-        "app starts, lands, exits or crashes (docs/arena.md).")
+        "app starts, lands, exits or crashes (docs/arena.md). With [log.live] enabled it serves its "
+        "status and the poses it forwards to Foxglove (docs/flight-log.md).")
     p.add_argument("config", type=arg_type("config"),
                    help="flight configuration (the same file the app flies with)")
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
@@ -63,7 +64,8 @@ def run(args: argparse.Namespace) -> int:
 
     def show(st) -> None:
         if live is not None:  # the operator's Foxglove sees the bridge's status live
-            live.publish_json("/ev_bridge/status", "aaal.Record", st.as_dict(),
+            live.publish_json("/ev_bridge/status", "aaal.Record",
+                              {**st.as_dict(), "live_errors": live.errors},
                               time.monotonic_ns())
         if args.json:
             print(json.dumps({"status": st.as_dict()}), flush=True)
@@ -80,7 +82,9 @@ def run(args: argparse.Namespace) -> int:
         for sig in (signal.SIGINT, signal.SIGTERM):
             with contextlib.suppress(NotImplementedError, RuntimeError, ValueError):
                 loop.add_signal_handler(sig, stop.set)
-        return await run_bridge(cfg, duration_s=args.duration or None, stop=stop, on_status=show)
+        # the poses it forwards, served live on the app's channels (LiveView.publish_mocap)
+        return await run_bridge(cfg, duration_s=args.duration or None, stop=stop, on_status=show,
+                                on_forward=live.publish_mocap if live is not None else None)
     try:
         final = asyncio.run(main())
     except EvBridgeError as exc:

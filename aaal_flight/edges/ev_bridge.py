@@ -49,8 +49,10 @@ class BridgeStatus:
 async def run_bridge(cfg: FlightConfig, *, duration_s: float | None = None,
                      stop: asyncio.Event | None = None,
                      on_status: Callable[[BridgeStatus], None] = lambda s: None,
-                     clock: Callable[[], float] = time.monotonic) -> BridgeStatus:
-    """Run until ``stop`` is set (or ``duration_s``); returns the last status."""
+                     clock: Callable[[], float] = time.monotonic,
+                     on_forward: Callable[[object], None] | None = None) -> BridgeStatus:
+    """Run until ``stop`` is set (or ``duration_s``); returns the last status. ``on_forward``
+    is told each mocap sample sent to PX4 (the live view's poses; it must not raise)."""
     from mavsdk.asyncio import Configuration, ForwardingOption, Mavsdk
     from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
 
@@ -88,7 +90,7 @@ async def run_bridge(cfg: FlightConfig, *, duration_s: float | None = None,
         # Mocap bridges on other computers re-base onto this clock (docs/mocap.md, Clocks).
         clock_server = ClockServer(session, cfg.mocap.zenoh.keys, clock=clock)
         fwd = ExternalVisionForwarder(sub.latest, direct_odometry_sender(system, target), ev,
-                                      clock=clock, encode=None)
+                                      clock=clock, encode=None, on_sent=on_forward)
         tasks.append(asyncio.create_task(fwd.run(), name="ev-forward"))
         t_lpos: list[float] = []
 

@@ -207,11 +207,16 @@ class ExternalVisionForwarder:
     def __init__(self, latest: Callable[[str, float], LatestSample | None],
                  send: Callable[[object], object], cfg: ExternalVisionConfig | None = None,
                  clock: Callable[[], float] = time.monotonic,
-                 encode: Callable[[OdometryNedFrd], object] | None = to_mavsdk) -> None:
+                 encode: Callable[[OdometryNedFrd], object] | None = to_mavsdk,
+                 on_sent: Callable[[PoseMessage], None] | None = None) -> None:
         """``encode`` turns each :class:`OdometryNedFrd` into what ``send`` takes (the MAVSDK
         plugin type by default; ``None`` hands it over as is, for
-        :func:`direct_odometry_sender`)."""
+        :func:`direct_odometry_sender`). ``on_sent`` is told each mocap sample once it went to
+        PX4 (``aaal ev-bridge``'s live view); it must not raise (counted as ``errors`` if it
+        does, the sample counts as sent)."""
         self.cfg = cfg or ExternalVisionConfig()
+        self._on_sent = on_sent
+        self._due_msg: PoseMessage | None = None  # the sample of the last due() ODOMETRY
         self._encode = encode
         self._latest = latest
         self._send = send
@@ -245,6 +250,7 @@ class ExternalVisionForwarder:
             c.future += 1
             return None
         self._last_sent = key
+        self._due_msg = s.msg
         return odometry_from_pose(s.msg, self.cfg)
 
     async def run(self, duration_s: float | None = None) -> ForwarderCounters:
@@ -259,6 +265,8 @@ class ExternalVisionForwarder:
                     await self._send(o if self._encode is None else self._encode(o))
                     self.counters.sent += 1
                     self._sent_at.append(self._clock())
+                    if self._on_sent is not None and self._due_msg is not None:
+                        self._on_sent(self._due_msg)
                 except Exception as exc:  # MocapError or a closed link: count, keep going
                     self.counters.errors += 1
                     self.counters.last_error = repr(exc)

@@ -9,7 +9,10 @@ the same topic, schema and JSON bytes — to :meth:`LiveView.publish`, so the co
 nothing more; the SDK sends to subscribed clients from its own threads and drops what a slow
 client cannot take. A server that cannot start (port taken, extra not installed) is told and
 the flight goes on without it. ``aaal ev-bridge`` serves its status once a second
-(``/ev_bridge/status``) the same way.
+(``/ev_bridge/status``) the same way, and each mocap pose it forwards to PX4
+(:meth:`LiveView.publish_mocap`: the raw sample on ``/mocap/<body>``, ``/<body>/mocap`` as
+``foxglove.PoseInFrame``, ``/tf`` ``world`` → ``<body>_mocap`` — the topics and schemas the
+app's log gives the follower's own pose when the body is ``follower``).
 """
 
 from __future__ import annotations
@@ -40,6 +43,7 @@ class LiveView:
         self.server = foxglove.start_server(name=name, host=cfg.host, port=cfg.port,
                                             context=self._ctx)
         self._channels: dict[str, object] = {}
+        self.errors = 0  # messages publish_mocap could not serve (counted, never raised)
 
     @property
     def port(self) -> int:
@@ -65,6 +69,27 @@ class LiveView:
         from aaal_flight.log.schemas import SCHEMAS
         self.publish(topic, schema_name, json.dumps(SCHEMAS[schema_name]).encode(),
                      json.dumps(jsonable(payload, null), default=str).encode(), log_time_ns)
+
+    def publish_mocap(self, msg: object) -> None:
+        """One mocap sample (a ``PoseMessage``) as the flight log shows a body's pose: raw on
+        ``/mocap/<body>``, ``/<body>/mocap`` (PoseInFrame) and ``/tf`` (``<body>_mocap``), at
+        its capture time. Never raises (a bad sample or a failing server is counted)."""
+        from aaal_flight.log import schemas
+        from aaal_flight.log.encode import finite
+        try:
+            body, t = msg.body, msg.t_capture_s
+            ns = max(0, int(round(t * 1e9)))
+            self.publish_json(f"/mocap/{body}", "aaal.MocapSample", schemas.mocap_sample(msg),
+                              ns)
+            p, q = list(msg.p_enu_m), list(msg.q_wxyz)
+            if msg.occluded or not (finite(p) and finite(q)):
+                return
+            self.publish_json(f"/{body}/mocap", "foxglove.PoseInFrame",
+                              schemas.pose_in_frame(t, p, q), ns)
+            self.publish_json("/tf", "foxglove.FrameTransform",
+                              schemas.frame_transform(t, f"{body}_mocap", p, q), ns)
+        except Exception:  # noqa: BLE001 - the live view never stops what it watches
+            self.errors += 1
 
     def close(self) -> None:
         self.server.stop()

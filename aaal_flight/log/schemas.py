@@ -100,3 +100,13 @@ def compressed_image(t_capture_s: float, jpeg: bytes, frame_id: str = "camera") 
 def log_entry(t_s: float, kind: str, text: str, level: int = LOG_INFO) -> dict[str, Any]:
     return {"timestamp": stamp(t_s), "level": level, "message": text, "name": kind,
             "file": "", "line": 0}
+
+
+def mocap_sample(m: Any) -> dict[str, Any]:
+    """An ``aaal.MocapSample`` from a :class:`mocap.streams.schema.PoseMessage` (NaN/inf are
+    for the caller's ``jsonable`` to clean)."""
+    return {"body": m.body, "t_capture_s": m.t_capture_s, "t_receive_s": m.t_receive_s,
+            "p_enu_m": list(m.p_enu_m), "q_wxyz": list(m.q_wxyz),
+            "v_enu_m_s": None if m.v_enu_m_s is None else list(m.v_enu_m_s),
+            "quality": m.quality, "occluded": m.occluded, "seq": m.seq,
+            "publisher_id": m.publisher_id}

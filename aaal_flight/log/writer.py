@@ -319,12 +319,8 @@ class FlightLog:
             self._emit(topic, schema, t_s, jsonable(payload, null))
         elif kind in ("mocap", "own"):
             m = body
-            self._emit(MOCAP_PREFIX + m.body, "aaal.MocapSample", t_s, jsonable({
-                "body": m.body, "t_capture_s": m.t_capture_s, "t_receive_s": m.t_receive_s,
-                "p_enu_m": list(m.p_enu_m), "q_wxyz": list(m.q_wxyz),
-                "v_enu_m_s": None if m.v_enu_m_s is None else list(m.v_enu_m_s),
-                "quality": m.quality, "occluded": m.occluded, "seq": m.seq,
-                "publisher_id": m.publisher_id}, null))
+            self._emit(MOCAP_PREFIX + m.body, "aaal.MocapSample", t_s,
+                       jsonable(schemas.mocap_sample(m), null))
             p, q = list(m.p_enu_m), list(m.q_wxyz)
             if kind == "own" and not m.occluded and finite(p) and finite(q):
                 self._emit(FOLLOWER_MOCAP_TOPIC, "foxglove.PoseInFrame", t_s,

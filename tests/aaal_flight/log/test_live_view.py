@@ -79,7 +79,7 @@ def test_that_the_live_view_is_off_by_default():
 
 
 @pytest.mark.slow
-async def test_that_the_ev_bridge_serves_its_status_live(tmp_path):
+async def test_that_the_ev_bridge_serves_its_status_and_the_poses_it_forwards_live(tmp_path):
     from aaal_flight.harness.dry_run import BridgeProcess, bridge_overrides
     from mocap.base.ports import free_tcp_port, free_udp_port
     from tests.sim_stub.conftest import ARENA_EKF2_PARAMS
@@ -92,10 +92,13 @@ async def test_that_the_ev_bridge_serves_its_status_live(tmp_path):
             "log.live.enabled=true", f"log.live.port={port}"], 60.0)
         await bridge.start()
         got: dict[str, list] = {}
+        channels: dict[int, dict] = {}
+        want = {"/ev_bridge/status", "/follower/mocap", "/mocap/follower", "/tf"}
         try:
-            watcher = asyncio.create_task(_watch(lambda: port, got, {}, {"/ev_bridge/status"}))
+            watcher = asyncio.create_task(_watch(lambda: port, got, channels, want))
             for _ in range(200):
-                if len(got.get("/ev_bridge/status", [])) >= 2:
+                if len(got.get("/ev_bridge/status", [])) >= 2 and \
+                        len(got.get("/follower/mocap", [])) >= 20:
                     break
                 await asyncio.sleep(0.05)
             watcher.cancel()
@@ -103,3 +106,15 @@ async def test_that_the_ev_bridge_serves_its_status_live(tmp_path):
             await bridge.stop()
     status = [s for _, s in got["/ev_bridge/status"]]
     assert len(status) >= 2 and "rate_hz" in status[-1] and "counters" in status[-1]
+    # the poses it forwards to PX4, on the app's channels and schemas
+    by_topic = {c["topic"]: c for c in channels.values()}
+    assert by_topic["/follower/mocap"]["schemaName"] == "foxglove.PoseInFrame"
+    assert by_topic["/mocap/follower"]["schemaName"] == "aaal.MocapSample"
+    assert by_topic["/tf"]["schemaName"] == "foxglove.FrameTransform"
+    poses, raw = got["/follower/mocap"], dict(got["/mocap/follower"])
+    assert len(poses) >= 20 and status[-1]["live_errors"] == 0
+    for t_ns, d in poses:  # each pose is the sample it came from, at its capture time
+        pos = d["pose"]["position"]
+        assert [pos["x"], pos["y"], pos["z"]] == raw[t_ns]["p_enu_m"]
+        assert round(raw[t_ns]["t_capture_s"] * 1e9) == t_ns
+    assert {d["child_frame_id"] for _, d in got["/tf"]} == {"follower_mocap"}
