@@ -21,8 +21,8 @@ def register(subparsers) -> None:
         "follower's mocap pose ([external_vision] body) as ODOMETRY EKF2 fuses, sets the global "
         "origin once PX4 has a local position, and routes the flight app and QGC through itself "
         "(forward_urls). Runs until Ctrl-C/SIGTERM (or --duration); keep it running while the "
-        "app starts, lands, exits or crashes (docs/arena.md). With [log.live] enabled it serves its "
-        "status and the poses it forwards to Foxglove (docs/flight-log.md).")
+        "app starts, lands, exits or crashes (docs/arena.md). With [log.live] enabled it serves "
+        "its status and the poses it forwards to Foxglove (docs/flight-log.md).")
     p.add_argument("config", type=arg_type("config"),
                    help="flight configuration (the same file the app flies with)")
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
