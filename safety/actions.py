@@ -32,6 +32,9 @@ class Reason(enum.Enum):
     # geofence: conflict (predicted) vs. violation (actual), as in ICAROUS
     FENCE_PREDICTED = "predicted position (with braking distance) leaves the fence margin"
     FENCE_BREACH = "follower is outside the geofence"
+    # the vehicle near the ground (safety/floor.py)
+    FLOOR_PREDICTED = "predicted contact with the floor or pad faster than the vehicle survives"
+    TOUCHDOWN_BLOCKED = "blind touchdown not started: not close enough over the pad (q = 1 kept)"
     # watchdogs
     POSE_COAST = "pose measurements are late: coasting on the estimator"
     POSE_LOST = "pose measurements lost"
@@ -65,6 +68,7 @@ class Reason(enum.Enum):
     TILT_LIMITED = "commanded tilt limited"
     THRUST_LIMITED = "commanded thrust limited"
     RATE_LIMITED = "commanded attitude, yaw or thrust rate limited"
+    DESCENT_LIMITED = "descent too fast for the height: thrust raised"
 
     @property
     def message(self) -> str:

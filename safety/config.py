@@ -162,6 +162,39 @@ class FallbackConfig:
 
 
 @dataclass(frozen=True)
+class FloorConfig:
+    """The vehicle near the ground (:mod:`safety.floor`): the surfaces, the contact speed the
+    vehicle survives, its braking capability, the descent-rate limit by height and the check
+    before the blind touchdown (q = 2). Heights are above the surface under the follower: the
+    pad when over it, else the floor."""
+
+    floor_z_m: float = field(default=0.0, metadata=_b(-1e3, 1e3))  # arena floor, world ENU z
+    pad_radius_m: float = field(default=0.3, metadata=_pos(10.0))  # the pad's landing disc
+    # closing speed at contact that is safe (the stub's crash is at 1.5 m/s; PX4's own
+    # MPC_LAND_SPEED is 0.7 m/s)
+    contact_speed_max_m_s: float = field(default=1.0, metadata=_pos(5.0))
+    # upward deceleration the brake is counted on (within the hold's ±g/2 and the thrust
+    # headroom, checked below) and the reaction time before it acts
+    brake_accel_m_s2: float = field(default=3.0, metadata=_pos(4.905))
+    lookahead_s: float = field(default=0.3, metadata=_b(0.0, 5.0))
+    # the descent-rate limit: contact_speed_max_m_s at the surface, descent_max_m_s from
+    # descent_slow_height_m up
+    descent_max_m_s: float = field(default=2.0, metadata=_pos(20.0))
+    descent_slow_height_m: float = field(default=1.5, metadata=_pos(100.0))
+    # the blind touchdown starts only this close to the pad
+    touchdown_height_max_m: float = field(default=0.25, metadata=_pos(5.0))
+    touchdown_offset_max_m: float = field(default=0.3, metadata=_pos(5.0))
+    touchdown_closing_max_m_s: float = field(default=0.6, metadata=_pos(5.0))
+
+    def __post_init__(self) -> None:
+        p = []
+        if self.descent_max_m_s < self.contact_speed_max_m_s:
+            p.append(f"descent_max_m_s ({self.descent_max_m_s:g}) must not be below "
+                     f"contact_speed_max_m_s ({self.contact_speed_max_m_s:g})")
+        _refuse(p, "floor")
+
+
+@dataclass(frozen=True)
 class PreflightConfig:
     """Thresholds of the pre-flight checks."""
 
@@ -178,6 +211,7 @@ class SafetyConfig:
     watchdog: WatchdogConfig = field(default_factory=WatchdogConfig)
     abort: AbortConfig = field(default_factory=AbortConfig)
     fallback: FallbackConfig = field(default_factory=FallbackConfig)
+    floor: FloorConfig = field(default_factory=FloorConfig)
     preflight: PreflightConfig = field(default_factory=PreflightConfig)
 
     def __post_init__(self) -> None:
@@ -190,4 +224,9 @@ class SafetyConfig:
         if self.fence.brake_accel_m_s2 > reach:
             p.append(f"fence.brake_accel_m_s2 ({self.fence.brake_accel_m_s2:g}) exceeds what "
                      f"fallback.hold_tilt_max_deg allows (g·tan = {reach:.3g} m/s²)")
+        # The floor's braking assumes an upward deceleration the thrust can give when level.
+        up = 9.81 * (self.limits.thrust_max_norm / self.limits.hover_thrust_norm - 1.0)
+        if self.floor.brake_accel_m_s2 > up:
+            p.append(f"floor.brake_accel_m_s2 ({self.floor.brake_accel_m_s2:g}) exceeds what "
+                     f"limits.thrust_max_norm allows (g·(T_max/T_hover − 1) = {up:.3g} m/s²)")
         _refuse(p, "safety")

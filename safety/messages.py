@@ -45,6 +45,12 @@ class SupervisorInput:
     # why the pose stream looks interfered with (mocap.streams.tracker.PoseTracker.suspect:
     # a second publisher, a copied id, jumps), or None
     pose_suspect: str | None = None
+    # the pad's estimate (the estimator's carrier state; None: none yet), world ENU, for the
+    # floor / pad contact checks (safety/floor.py), and why the logic was kept from starting
+    # the blind touchdown this tick (safety.floor.touchdown_blocked), or None
+    pad_p_enu_m: np.ndarray | None = None
+    pad_v_enu_m_s: np.ndarray | None = None
+    touchdown_blocked: str | None = None
     # operator (an event of this tick) and process signals (SIGINT/SIGTERM seen)
     operator: Operator = Operator.NONE
     signal_abort: bool = False

@@ -17,6 +17,7 @@ SHAPING_ACTIONS: dict[Reason, Action] = {
     Reason.TILT_LIMITED: Action.LIMIT,
     Reason.THRUST_LIMITED: Action.LIMIT,
     Reason.RATE_LIMITED: Action.LIMIT,
+    Reason.DESCENT_LIMITED: Action.LIMIT,
 }
 
 
@@ -36,6 +37,11 @@ def rules(cfg: SafetyConfig) -> dict[Reason, Rule]:
                                       activate_after_s=cfg.abort.attitude_failure_s),
         Reason.FENCE_PREDICTED: recoverable(Action.HOLD),
         Reason.FENCE_BREACH: latched,
+        # Brake before the ground does it: recoverable, since the descent-rate limit keeps a
+        # released command slow (no latch: the landing itself ends at a surface).
+        Reason.FLOOR_PREDICTED: recoverable(Action.HOLD),
+        # The logic keeps q = 1 (it stops descending) until the check passes: tell, don't stop.
+        Reason.TOUCHDOWN_BLOCKED: recoverable(Action.WARN, 0.0),
         Reason.POSE_COAST: recoverable(Action.LIMIT, 0.0),
         Reason.POSE_LOST: latched,
         Reason.CAMERA_COAST: recoverable(Action.LIMIT, 0.0),

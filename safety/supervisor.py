@@ -20,7 +20,7 @@ import math
 
 import numpy as np
 
-from safety import attitude, geofence
+from safety import attitude, floor, geofence
 from safety.actions import Action, Operator, Reason
 from safety.config import SafetyConfig
 from safety.engine import Engine
@@ -191,6 +191,18 @@ class Supervisor:
         fence = geofence.check(cfg.fence, px, py, pz, vx, vy, vz,
                                k_v_per_s=cfg.fallback.hold_k_v_per_s)
         follower_yaw = math.nan
+        # At q = 2 the set-down is committed (it is meant to touch the pad, checked before it
+        # started: TOUCHDOWN_BLOCKED below); the contact checks and the descent limit stop.
+        touchdown = _float(inp.logic_q) == 2.0
+        surface: floor.Surface | None = None
+        if state_ok and not touchdown:
+            pad_p = _floats(inp.pad_p_enu_m, 3) if inp.pad_p_enu_m is not None else None
+            pad_v = _floats(inp.pad_v_enu_m_s, 3) if inp.pad_v_enu_m_s is not None else None
+            surface = floor.surface_under(cfg.floor, (px, py, pz), (vx, vy, vz), pad_p, pad_v)
+            if floor.contact_predicted(cfg.floor, surface, cfg.fallback.hold_k_v_per_s):
+                conds.add(Reason.FLOOR_PREDICTED)
+        if inp.touchdown_blocked is not None:
+            conds.add(Reason.TOUCHDOWN_BLOCKED)
         if not state_ok:
             conds.add(Reason.STATE_INVALID)
         else:
@@ -211,7 +223,6 @@ class Supervisor:
         # 3. watchdogs. At q = 2 the touchdown is committed: the last h_a (15 cm) are flown
         # blind on purpose (a down-looking camera loses the pad there), so the pose, camera and
         # marker watchdogs no longer abort; the app's touchdown timeout hands over to PX4 land.
-        touchdown = _float(inp.logic_q) == 2.0
         age_pose = self._age(t, inp.t_pose_s)
         age_cam = self._age(t, inp.t_camera_s)
         age_marker = self._age(t, inp.t_marker_s)
@@ -303,6 +314,16 @@ class Supervisor:
                     tilt_max = self._coast_tilt
                 tx, ty, cyaw = attitude.decompose(*cq, yaw_if_undefined=yaw)
                 target = Setpoint(tx, ty, cyaw, cthrust)
+                if surface is not None:
+                    # the descent-rate limit by height: too fast for the height, the thrust
+                    # comes up to brake the excess (the controller keeps steering)
+                    need = floor.descent_thrust_norm(
+                        cfg.floor, surface, k_v_per_s=cfg.fallback.hold_k_v_per_s,
+                        hover_thrust_norm=lim.hover_thrust_norm,
+                        tilt_rad=min(math.hypot(tx, ty), tilt_max))
+                    if need is not None and need > cthrust:
+                        target = Setpoint(tx, ty, cyaw, need)
+                        shaping.append(Reason.DESCENT_LIMITED)
             shaped = shape(target, prev, dt, tilt_max_rad=tilt_max,
                            thrust_min=lim.thrust_min_norm, thrust_max=lim.thrust_max_norm,
                            tilt_rate_rad_s=self._tilt_rate, yaw_rate_rad_s=self._yaw_rate,
@@ -338,6 +359,12 @@ class Supervisor:
             "deadline_misses": float(self._misses), "logic_q": _float(inp.logic_q),
             "battery_frac": battery,
         }
+        if surface is not None:
+            measures.update({
+                "surface_pad": float(surface.name == "pad"),
+                "surface_height_m": surface.height_m, "closing_m_s": surface.closing_m_s,
+                "pad_offset_m": surface.offset_m,
+                "descent_allowed_m_s": floor.descent_allowed_m_s(cfg.floor, surface.height_m)})
         return SupervisorOutput(
             t_s=t, action=action, q_wxyz=np.array(qo), thrust_norm=sp.thrust,
             source=source, triggers=res.active + shaping_now,  # type: ignore[arg-type]

@@ -62,6 +62,7 @@ class Controller:
         self.compensator = compensator
         self._ff_accel = cfg.estimator.feeds_forward_accel
         self.q = SYNC
+        self.touchdown_deferred = False  # this step kept q = 1 for the touchdown check
         self._t_last_meas = -math.inf
         self.rejected_measurements = 0
         self._u_wanted: np.ndarray | None = None
@@ -109,10 +110,13 @@ class Controller:
             self._t_first_meas = meas.t_meas_s
         return True
 
-    def step(self, follower: FollowerState, approach_allowed: bool = True
-             ) -> tuple[AttitudeThrustCommand, ControllerRecord]:
+    def step(self, follower: FollowerState, approach_allowed: bool = True,
+             touchdown_allowed: bool = True) -> tuple[AttitudeThrustCommand, ControllerRecord]:
         """One step at ``follower.t_s``; with ``approach_allowed`` false the logic stays in
-        synchronization (q = 0) and the follower tracks the carrier without descending."""
+        synchronization (q = 0) and the follower tracks the carrier without descending. With
+        ``touchdown_allowed`` false (the supervisor's check before the blind touchdown,
+        ``safety.floor.touchdown_blocked``) a 1 → 2 transition is deferred: the logic keeps
+        q = 1 and stops descending (``touchdown_deferred``) until the check passes."""
         t = follower.t_s
         cfg = self.cfg
         if self._yaw is None:
@@ -130,11 +134,14 @@ class Controller:
                 return self._watch_step(follower, target, e_p)
         age = t - self._t_last_meas
         fresh = -cfg.logic.future_tolerance_s <= age <= cfg.logic.max_meas_age_s
-        self.q = next_mode(self.q, e_p, cfg.logic, fresh, approach_allowed)
+        q_next = next_mode(self.q, e_p, cfg.logic, fresh, approach_allowed)
+        self.touchdown_deferred = (q_next == LANDED and self.q == APPROACH
+                                   and not touchdown_allowed)
+        self.q = APPROACH if self.touchdown_deferred else q_next
         gam, d_gam = gamma_q(self.q, e_p, cfg.position, cfg.logic.r_in_m)
-        if not fresh and self.q == APPROACH:
+        if (not fresh or self.touchdown_deferred) and self.q == APPROACH:
             # Dead reckoning: keep tracking the estimate in the plane, but stop descending onto
-            # a pad nobody has seen lately.
+            # a pad nobody has seen lately; and likewise while the touchdown is deferred.
             gam[2] = 0.0
             d_gam[2, :] = 0.0
         u_v = target.v_enu_m_s - gam

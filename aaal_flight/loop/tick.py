@@ -16,6 +16,7 @@ from aaal_flight.core.controller import Controller
 from aaal_flight.core.types import TargetMeasurement
 from aaal_flight.loop.messages import Setpoint, TickInput, TickOutput
 from mocap.base.frames import quat_from_yaw, yaw_of
+from safety import floor
 from safety.actions import Action, Operator
 from safety.messages import SupervisorInput
 from safety.supervisor import Supervisor
@@ -99,7 +100,19 @@ class ClosedLoop:
         ctl = self.controller
         for meas in inp.measurements:
             ctl.measure(meas, t_now_s=t)
-        cmd, rec = ctl.step(inp.follower, approach_allowed=inp.approach_allowed)
+        # the check before the blind touchdown (q = 2: reduced thrust, pose watchdogs off):
+        # only really close over the pad, else the logic keeps q = 1 (safety/floor.py)
+        blocked = None
+        if self.supervisor is not None:
+            est = ctl.estimator.estimate(t)
+            f = inp.follower
+            blocked = floor.touchdown_blocked(
+                self.supervisor.cfg.floor, tuple(map(float, f.p_enu_m)),
+                tuple(map(float, f.v_enu_m_s)),
+                None if est is None else tuple(map(float, est.p_enu_m)),
+                None if est is None else tuple(map(float, est.v_enu_m_s)))
+        cmd, rec = ctl.step(inp.follower, approach_allowed=inp.approach_allowed,
+                            touchdown_allowed=blocked is None)
         touchdown = cmd.landed
         if touchdown:
             # q = 2: set the follower down on the pad, level, at reduced thrust — a command
@@ -128,6 +141,8 @@ class ClosedLoop:
                                else self._t_engaged),
             estimator_converged=converged, battery_frac=link.battery_frac,
             pose_suspect=inp.source.suspect(), operator=op,
+            pad_p_enu_m=rec.target.p_enu_m, pad_v_enu_m_s=rec.target.v_enu_m_s,
+            touchdown_blocked=blocked if ctl.touchdown_deferred else None,
             signal_abort=inp.signal_abort))
         setpoint = None
         if out.action < Action.LAND:

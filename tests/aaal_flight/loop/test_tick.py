@@ -96,3 +96,37 @@ def test_that_a_suspect_mocap_stream_reaches_the_supervisor_and_holds():
                               measurements=(TargetMeasurement(t, np.zeros(3)),),
                               t_landing_start_s=0.0))
     assert Reason.POSE_SUSPECT in out.supervisor.triggers and out.action is Action.HOLD
+
+
+def near_pad_loop(vz_m_s: float) -> tuple[ClosedLoop, list]:
+    """A converged loop at q = 1 over a pad at z = 1 m, then the follower 0.1 m above it
+    (inside h_a) descending at ``vz_m_s``: the tick that would start the blind touchdown."""
+    loop = kf_loop()
+    pad = np.array([0.0, 0.0, 1.0])
+    outs, t = [], 0.0
+
+    def at(t: float, z: float, vz: float) -> TickInput:
+        f = FollowerState(t, np.array([0.0, 0.0, z]), np.array([0.0, 0.0, vz]), Q_LEVEL)
+        return TickInput(t_s=t, follower=f, source=SourceStatus(t_pose_s=t),
+                         link=LinkStatus(t_telemetry_s=t),
+                         measurements=(TargetMeasurement(t, pad.copy()),),
+                         t_landing_start_s=0.0)
+    while t < 1.5:  # converge at 0.6 m above the pad: q = 1
+        outs.append(loop.step(at(t, 1.6, 0.0)))
+        t += 0.02
+    assert outs[-1].record.q == 1
+    outs.append(loop.step(at(t, 1.1, vz_m_s)))
+    return loop, outs
+
+
+def test_that_the_blind_touchdown_starts_only_close_over_the_pad_and_slow():
+    # Before, q = 2 (0.6 × hover thrust, pose watchdogs off) started on the logic's gap alone,
+    # whatever the closing speed.
+    _, outs = near_pad_loop(-0.3)
+    assert outs[-1].record.q == 2 and outs[-1].touchdown
+    loop, outs = near_pad_loop(-1.5)
+    last = outs[-1]
+    assert last.record.q == 1 and not last.touchdown and loop.controller.touchdown_deferred
+    assert Reason.TOUCHDOWN_BLOCKED in last.supervisor.triggers
+    # deferred, the logic stops descending: the vertical part of γ_q is zero
+    assert last.record.gamma_q[2] == 0.0

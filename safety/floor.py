@@ -1,0 +1,124 @@
+"""The vehicle near the ground: predicted floor / pad contact, the descent-rate limit by
+height and the check before the blind touchdown (q = 2, seed eq. 12).
+
+Pure: every function takes the follower's state (world ENU) and the pad's estimate and
+returns numbers or a reason; no clock, no I/O. The *surface* under the follower is the pad
+when the follower is within ``pad_radius_m`` of the pad's estimate horizontally and above it,
+else the arena floor (``floor_z_m``). Height and closing speed are taken against it (closing
+> 0: the gap shrinks); the pad moves, the floor does not.
+
+Before, nothing protected the floor or bounded the descent: a 4 m/s descent at 0.08 thrust got
+only LIMIT down to z = 0 and LAND after the impact (issue 18, item 12).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from safety.config import FloorConfig
+
+G_M_S2 = 9.81
+
+
+@dataclass(frozen=True)
+class Surface:
+    """The surface under the follower: which, the height above it, the closing speed."""
+
+    name: str  # "pad" or "floor"
+    height_m: float
+    closing_m_s: float  # −(v_f,z − v_surface,z): positive when the gap shrinks
+    offset_m: float  # horizontal distance to the pad's centre (nan over the floor)
+
+
+def surface_under(cfg: FloorConfig, p_enu_m: tuple[float, float, float],
+                  v_enu_m_s: tuple[float, float, float],
+                  pad_p_enu_m: tuple[float, float, float] | None,
+                  pad_v_enu_m_s: tuple[float, float, float] | None) -> Surface:
+    """The pad if the follower is over it (horizontally within ``pad_radius_m``, not below
+    its top), else the floor. A non-finite pad estimate counts as no pad."""
+    px, py, pz = p_enu_m
+    vz = v_enu_m_s[2]
+    if pad_p_enu_m is not None and pad_v_enu_m_s is not None \
+            and math.isfinite(sum(pad_p_enu_m) + sum(pad_v_enu_m_s)):
+        off = math.hypot(px - pad_p_enu_m[0], py - pad_p_enu_m[1])
+        h = pz - pad_p_enu_m[2]
+        if off <= cfg.pad_radius_m and h >= 0.0:
+            return Surface("pad", h, -(vz - pad_v_enu_m_s[2]), off)
+    return Surface("floor", pz - cfg.floor_z_m, -vz, math.nan)
+
+
+def slow_distance_m(v_m_s: float, v_end_m_s: float, k_v_per_s: float, a_cap_m_s2: float
+                    ) -> float:
+    """Distance the supervisor's brake (``safety.fallback.brake``: a = −k_v·v, capped at
+    ``a_cap``) needs to slow from ``v`` to ``v_end`` (both ≥ 0): constant deceleration down to
+    v₁ = a_cap/k_v, then the linear law's (v − v_end)/k_v."""
+    if v_m_s <= v_end_m_s:
+        return 0.0
+    v1 = a_cap_m_s2 / k_v_per_s
+    if v_m_s <= v1:
+        return (v_m_s - v_end_m_s) / k_v_per_s
+    d = (v_m_s * v_m_s - max(v1, v_end_m_s) ** 2) / (2.0 * a_cap_m_s2)
+    if v_end_m_s < v1:
+        d += (v1 - v_end_m_s) / k_v_per_s
+    return d
+
+
+def contact_predicted(cfg: FloorConfig, s: Surface, k_v_per_s: float) -> bool:
+    """Would the follower reach the surface faster than ``contact_speed_max_m_s``?
+
+    It closes for ``lookahead_s`` as it is (the reaction: thrust and attitude come up at
+    their rates), then brakes as the hold does with at most ``brake_accel_m_s2``; the
+    contact is unsafe when that still leaves it faster than the contact speed at h = 0."""
+    v = s.closing_m_s
+    if not v > cfg.contact_speed_max_m_s:
+        return False
+    room = s.height_m - v * cfg.lookahead_s
+    return room < slow_distance_m(v, cfg.contact_speed_max_m_s, k_v_per_s,
+                                  cfg.brake_accel_m_s2)
+
+
+def descent_allowed_m_s(cfg: FloorConfig, height_m: float) -> float:
+    """The descent-rate limit at ``height_m`` above the surface: ``contact_speed_max_m_s`` at
+    the surface, growing linearly to ``descent_max_m_s`` at ``descent_slow_height_m``."""
+    h = min(max(height_m, 0.0), cfg.descent_slow_height_m)
+    lo, hi = cfg.contact_speed_max_m_s, cfg.descent_max_m_s
+    return lo + (hi - lo) * h / cfg.descent_slow_height_m
+
+
+def descent_thrust_norm(cfg: FloorConfig, s: Surface, *, k_v_per_s: float,
+                        hover_thrust_norm: float, tilt_rad: float) -> float | None:
+    """The least thrust that brakes a descent beyond the limit back toward it, or None when
+    the descent is within the limit. The upward acceleration k_v·(excess), capped at
+    ``brake_accel_m_s2``, is that of the hold's brake (``safety.fallback.brake``) on the
+    excess only; through the hover-thrust model at the command's tilt."""
+    excess = s.closing_m_s - descent_allowed_m_s(cfg, s.height_m)
+    if not excess > 0.0:
+        return None
+    a_up = min(k_v_per_s * excess, cfg.brake_accel_m_s2)
+    return hover_thrust_norm * (G_M_S2 + a_up) / (G_M_S2 * math.cos(tilt_rad))
+
+
+def touchdown_blocked(cfg: FloorConfig, p_enu_m: tuple[float, float, float],
+                      v_enu_m_s: tuple[float, float, float],
+                      pad_p_enu_m: tuple[float, float, float] | None,
+                      pad_v_enu_m_s: tuple[float, float, float] | None) -> str | None:
+    """Why the blind touchdown (q = 2: ~0.6 × hover thrust, pose watchdogs off) must not start
+    now, or None: the follower must be over the pad (horizontal offset ≤
+    ``touchdown_offset_max_m``), close above it (0 ≤ height ≤ ``touchdown_height_max_m``)
+    and closing no faster than ``touchdown_closing_max_m_s`` (nor rising away from it)."""
+    if not math.isfinite(sum(p_enu_m) + sum(v_enu_m_s)):
+        return "follower state not finite"
+    if pad_p_enu_m is None or pad_v_enu_m_s is None \
+            or not math.isfinite(sum(pad_p_enu_m) + sum(pad_v_enu_m_s)):
+        return "no pad estimate"
+    off = math.hypot(p_enu_m[0] - pad_p_enu_m[0], p_enu_m[1] - pad_p_enu_m[1])
+    h = p_enu_m[2] - pad_p_enu_m[2]
+    closing = -(v_enu_m_s[2] - pad_v_enu_m_s[2])
+    if off > cfg.touchdown_offset_max_m:
+        return f"offset {off:.2f} m from the pad"
+    if not 0.0 <= h <= cfg.touchdown_height_max_m:
+        return f"height {h:.2f} m above the pad"
+    if abs(closing) > cfg.touchdown_closing_max_m_s:
+        return f"closing at {closing:.2f} m/s"
+    return None
