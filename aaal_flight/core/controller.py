@@ -80,7 +80,11 @@ class Controller:
         self._yaw: float | None = cfg.yaw_enu_rad if cfg.yaw_mode == "fixed" else None
         # camera-aware acquisition (visibility.py, docs/control.md §9)
         self._watching = cfg.acquisition.enabled
-        self._t_first_meas: float | None = None
+        # the watch phase's clock starts at the first step that flies with a carrier estimate,
+        # not at the first measurement: in flight the camera sees the pad while PX4 still
+        # hovers in its own mode before OFFBOARD (the dry run: 5-10 s), and a clock started
+        # there had run out before the controller flew a single watch step (docs/control.md §9)
+        self._t_watch_start: float | None = None
         self._t_yaw = 0.0
 
     def gamma_v(self, e_v: np.ndarray) -> np.ndarray:
@@ -106,8 +110,6 @@ class Controller:
             return False
         self.estimator.update(meas)
         self._t_last_meas = max(self._t_last_meas, meas.t_meas_s)
-        if self._t_first_meas is None:
-            self._t_first_meas = meas.t_meas_s
         return True
 
     def step(self, follower: FollowerState, approach_allowed: bool = True,
@@ -128,6 +130,10 @@ class Controller:
 
         e_p = follower.p_enu_m - target.p_enu_m
         if self._watching:
+            if self._t_watch_start is None:
+                # from the capture time of the newest frame (the simulator's first step sees
+                # exactly one, and its figures stay those of the clock at the first frame)
+                self._t_watch_start = min(t, self._t_last_meas)
             if self._watch_over(t):
                 self._watching = False
             else:
@@ -191,9 +197,9 @@ class Controller:
 
     def _watch_over(self, t: float) -> bool:
         acq = self.cfg.acquisition
-        if self._t_first_meas is None:
+        if self._t_watch_start is None:
             return False
-        age = t - self._t_first_meas
+        age = t - self._t_watch_start
         return age >= acq.watch_max_s or (
             age >= acq.watch_min_s and (not acq.require_converged or self.estimator.converged))
 

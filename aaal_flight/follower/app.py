@@ -121,6 +121,11 @@ class FlightApp:
     def controller(self) -> Controller:
         return self.loop.controller
 
+    @property
+    def landing_start_s(self) -> float | None:
+        """When OFFBOARD took over and the control loop began (app clock); None before."""
+        return self._t_landing_start
+
     # -- telemetry hook (event loop) ------------------------------------------------------
     def _on_position(self, t_s: float, p_enu_m: np.ndarray, v_enu_m_s: np.ndarray) -> None:
         # the attitude of a position sample is unused: the history keeps its own (add_attitude)

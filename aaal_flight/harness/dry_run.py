@@ -14,10 +14,14 @@ One command a team runs before every flight (``aaal dry-run``):
    flows and PX4's position agrees with the mocap, origin and home, arm, take off;
 4. once the follower is up, fly the carrier through MAVLink with ``aaal carrier``'s flight
    (``fly_carrier``): take off, move under the follower, wait;
-5. the start gate: the carrier starts its trajectory (ω ramps up); with mocap the landing
-   starts once the carrier is at full speed; with the camera the follower starts tracking at
-   once (the pad must stay in view while the carrier speeds up) but stays in synchronization
-   (q = 0) until the carrier is at full speed: the approach gate;
+5. the start gate: with mocap the carrier starts its trajectory (ω ramps up) and the landing
+   starts once the carrier is at full speed; with the camera the follower first takes over in
+   OFFBOARD over the standing pad, and only then does the carrier start: the follower tracks
+   it from rest (the pad must stay in view while the carrier speeds up) but stays in
+   synchronization (q = 0) until the carrier is at full speed: the approach gate. (Starting
+   the carrier at the gate, as before, let it ramp for the ~1.4 s of the offboard pre-stream
+   with nobody tracking: at 1.5 rad/s the pad was 0.54 m off and leaving the view when
+   control began; docs/design-notes.md);
 6. the follower lands; the carrier is told to land; bridges and stub stop; the report is
    written.
 
@@ -325,13 +329,23 @@ async def dry_run(opts: DryRunOptions, progress: Callable[[str], None] = lambda 
             if time.monotonic() - t0 > 60.0:
                 raise DryRunError("the carrier did not reach its start point within 60 s")
             await asyncio.sleep(0.05)
-        signals.start.set()
-        events["start"] = time.monotonic()
         if opts.source == "mocap":
+            signals.start.set()
+            events["start"] = time.monotonic()
             await asyncio.sleep(opts.ramp_s + opts.settle_after_ramp_s)
             progress("start gate open: landing")
         else:
-            progress("start gate open: tracking; approach once the carrier is at speed")
+            progress("start gate open: tracking; the carrier starts once OFFBOARD is on")
+
+    async def start_carrier_when_tracking() -> None:
+        """Camera: the carrier's trajectory starts when the follower's control loop runs."""
+        assert app is not None
+        while app.landing_start_s is None:
+            await asyncio.sleep(0.01)
+        signals.start.set()
+        events["start"] = time.monotonic()
+        events["tracking"] = app.landing_start_s
+        progress("follower tracking: carrier started; approach once it is at speed")
 
     def approach_gate() -> bool:
         t = events.get("start")
@@ -341,6 +355,7 @@ async def dry_run(opts: DryRunOptions, progress: Callable[[str], None] = lambda 
                     carrier_path_enu_m=carrier_path(traj), start_gate=gate,
                     approach_gate=approach_gate if opts.source == "camera" else None)
     launcher: asyncio.Task | None = None
+    starter: asyncio.Task | None = None
     carrier_out: dict = {}
     preflight: list = []
     try:
@@ -356,6 +371,8 @@ async def dry_run(opts: DryRunOptions, progress: Callable[[str], None] = lambda 
         if failed:
             raise DryRunError("preflight failed: " + "; ".join(failed))
         launcher = asyncio.create_task(start_carrier_when_follower_is_up())
+        if opts.source == "camera":
+            starter = asyncio.create_task(start_carrier_when_tracking())
         progress("follower: connecting, checks, take-off")
         try:
             flight = await asyncio.wait_for(app.run(), opts.timeout_s)
@@ -364,6 +381,8 @@ async def dry_run(opts: DryRunOptions, progress: Callable[[str], None] = lambda 
     finally:
         if launcher is not None:
             launcher.cancel()
+        if starter is not None:
+            starter.cancel()
         signals.land.set()
         if carrier_task is not None:
             try:

@@ -164,6 +164,26 @@ def test_that_the_watch_phase_ends_after_watch_max_s():
     assert rec_w.u_v[0] < rec_w.target.v_enu_m_s[0] - 0.5  # watching: not matching v_t
 
 
+def test_that_the_watch_phase_starts_when_the_controller_flies_not_at_the_first_frame():
+    """In flight the camera sees the pad while PX4 still hovers in its own mode before OFFBOARD
+    (the dry run: 5-10 s of frames before the first step). The watch phase is the controller's
+    first manoeuvre: it must still run then (it used to time out on the first frame's clock, so
+    the dry run never climbed and lost the pad at the ramp's end, issue 17 item 5)."""
+    cfg = _cfg(enabled=True, watch_min_s=1.5, watch_max_s=4.0)
+    ctl = make_controller(cfg)
+    p_t = np.array([0.0, 0.0, 1.0])
+    for k in range(300):  # 10 s of 30 Hz frames of the standing pad before the first step
+        ctl.measure(TargetMeasurement(k / 30.0, p_t))
+    p_f = np.array([0.0, 0.0, 2.0])
+    t0 = 10.0
+    _, rec = ctl.step(FollowerState(t0, p_f, np.zeros(3), np.array([1.0, 0.0, 0.0, 0.0])))
+    assert ctl._watching and rec.q == 0
+    assert rec.u_v[2] > 0.0  # climbing towards h_watch_m
+    _, rec = ctl.step(FollowerState(t0 + 4.01, p_f, np.zeros(3),
+                                    np.array([1.0, 0.0, 0.0, 0.0])))
+    assert not ctl._watching  # and it ends watch_max_s after the first step
+
+
 def test_that_the_fast_start_gives_a_usable_omega_from_a_third_of_a_second_of_frames():
     w, r = 2.2, 1.0
     err = {}

@@ -9,10 +9,11 @@ from pathlib import Path
 
 import pytest
 
-from aaal_flight.harness.dry_run import DryRunOptions, dry_run
+from aaal_flight.harness.dry_run import DryRunOptions, carrier_config, dry_run
 from aaal_flight.log.reader import iter_messages
 from aaal_flight.log.replay import replay
 from aaal_flight.log.writer import read_events, read_ticks
+from mocap.scene.trajectory import Carrier
 
 DOCS = Path(__file__).resolve().parents[3] / "docs" / "layouts"
 
@@ -96,6 +97,15 @@ def test_that_a_camera_dry_run_lands_through_the_cli_and_prints_json(tmp_path):
     assert same.ticks == d["ticks"] and same.max_setpoint_diff <= 1e-9
     frames = sum(1 for _ in iter_messages(log_dir, ["/camera/image"]))
     assert frames >= c["frames_processed"]
+    # the carrier starts only once the follower's control loop flies (issue 17 item 5): when
+    # it started at the gate, it ramped through the ~1.4 s of the offboard pre-stream with
+    # nobody tracking (0.16 m off and 0.23 m/s at 0.5 rad/s; at 1.5 rad/s the pad was 0.54 m
+    # off and leaving the view when control began)
+    ticks = read_ticks(log_dir)
+    p0 = Carrier(carrier_config(DryRunOptions(omega_rad_s=0.5))).sample(0.0).p_enu_m
+    off = ((ticks["p_t_x"][0] - p0[0]) ** 2 + (ticks["p_t_y"][0] - p0[1]) ** 2) ** 0.5
+    assert off < 0.05, f"the pad had moved {off:.3f} m before the first control tick"
+    assert (ticks["v_t_x"][0] ** 2 + ticks["v_t_y"][0] ** 2) ** 0.5 < 0.1
     assert (log_dir / "report" / "px4_overlay.png").exists()
     # a changed detector sees the logged frames again (--set camera.…): the pad is found in
     # them as in flight (close to, not bit for bit: docs/flight-log.md "Replay")
