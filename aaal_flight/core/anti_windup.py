@@ -28,36 +28,29 @@ class SaturationErrorFilter:
     γ_v."""
 
     def __init__(self, k_v_per_s: Sequence[float], sat_m_s2: Sequence[float],
-                 enabled: bool = True) -> None:
-        self.k_v = np.array(k_v_per_s, dtype=float)  # per axis
-        self.sat = np.array(sat_m_s2, dtype=float)
+                 enabled: bool) -> None:
+        self.k_v = np.array(k_v_per_s)  # per axis; the maths below makes floats of ints
+        self.sat = np.array(sat_m_s2)
         self.enabled = enabled
-        self._dt = -1.0
-        self._b = np.zeros(3)
         self.reset()
 
     def reset(self) -> None:
         self.e_aw = np.zeros(3)
-        self._active = False  # e_aw is exactly zero and nothing is limited: skip the maths
 
     def corrected(self, e_v_m_s: np.ndarray) -> np.ndarray:
         """ẽ_v = e_v − e_aw: what the internal model should see."""
-        return e_v_m_s - self.e_aw if self._active else e_v_m_s
+        return e_v_m_s - self.e_aw
 
     def advance(self, dt_s: float, e_v_m_s: np.ndarray, sat_excess_m_s2: np.ndarray) -> None:
-        """Exponential Euler over ``dt_s`` (exact ZOH in the linear range of σ_M)."""
-        if not self.enabled:
+        """Exponential Euler over ``dt_s`` (exact ZOH in the linear range of σ_M). At rest
+        (e_aw exactly zero, nothing limited) the drive is exactly zero: the maths is skipped."""
+        if not self.enabled or not (self.e_aw.any() or sat_excess_m_s2.any()):
             return
-        if not self._active:
-            if not sat_excess_m_s2.any():
-                return
-            self._active = True
-        if abs(dt_s - self._dt) > DT_SAME * dt_s:
-            self._b = -np.expm1(-self.k_v * dt_s) / self.k_v
-            self._dt = dt_s
         k, m = self.k_v, self.sat
+        # (1 − e^(−k dt))/k, recomputed each step: three numbers, and only while active
+        b = -np.expm1(-k * dt_s) / k
         drive = (np.minimum(np.maximum(k * (e_v_m_s - self.e_aw), -m), m)
                  - np.minimum(np.maximum(k * e_v_m_s, -m), m) + sat_excess_m_s2)
-        self.e_aw = self.e_aw + self._b * drive
+        self.e_aw = self.e_aw + b * drive
         if np.abs(self.e_aw).max() < 1e-12 and not sat_excess_m_s2.any():
-            self.reset()  # the limiter's effect has died out
+            self.reset()  # the limiter's effect has died out: back at rest

@@ -85,35 +85,32 @@ class SHC:
         """``velocity``: the controller's velocity layer, modelled by the anti-windup filter."""
         self.cfg = cfg
         self.velocity = velocity
-        self._omegas = np.array(cfg.omegas_rad_s, dtype=float)
-        k_i, k_c = cfg.gains()
-        self._k_i = k_i
-        self._k_c = np.array(k_c, dtype=float)
-        n = 1 + 2 * len(self._omegas)
+        self._omegas = cfg.omegas_rad_s
+        self._k_i, self._k_c = cfg.gains()
+        n = self._n = 1 + 2 * len(self._omegas)
         c_w = np.zeros(n)
         c_w[0] = 1.0
         c_w[1::2] = 1.0
         self._c_w = c_w
-        self._dt_cached = -1.0
-        self._phi = np.eye(n)
-        self._gam = np.zeros((n, 1))
+        self._discretise(0.0)  # Φ = I, Γ = 0; the first step rebuilds them
         self._aw = SaturationErrorFilter(velocity.k_v_per_s, velocity.sat_m_s2,
                                          cfg.anti_windup)
         self.reset()
 
     def reset(self) -> None:
         """Zero the internal model and the anti-windup filter."""
-        self.x_c = np.zeros((1 + 2 * len(self._omegas), 3))
+        self.x_c = np.zeros((self._n, 3))
         self._aw.reset()
         self.a_d_hat = np.zeros(3)
 
     def _discretise(self, dt: float) -> None:
         """Exact ZOH discretisation of (29) for the step ``dt``."""
-        n = self.x_c.shape[0]
+        n = self._n
         phi = np.eye(n)
         gam = np.zeros((n, 1))
         gam[0, 0] = self._k_i * dt
-        for i, (w, kc) in enumerate(zip(self._omegas, self._k_c, strict=True)):
+        for i, w in enumerate(self._omegas):
+            kc = self._k_c[i]
             c, s = math.cos(w * dt), math.sin(w * dt)
             j = 1 + 2 * i
             phi[j:j + 2, j:j + 2] = ((c, -s), (s, c))
