@@ -66,6 +66,24 @@ def test_that_one_step_equals_the_matrix_exponential_with_zero_order_hold():
         np.testing.assert_allclose(comp.estimate(e), c_w @ expected + 0.5 * e, atol=1e-12)
 
 
+def test_that_steps_of_nearly_equal_lengths_are_each_integrated_exactly():
+    """The matrices are cached per dt; steps 5 % apart (1e-4 and 1.05e-4 s, as a jittery
+    loop at a high rate gives) must each get their own: a constant ẽ_v from zero gives
+    x_c = k_I e T on the integrator and k_c e [sin ΩT, 1 − cos ΩT]/Ω on the oscillator."""
+    cfg = SHCConfig(**REF, omegas_rad_s=(2.0,))
+    k_i, (k_c,) = cfg.gains()
+    comp = SHC(cfg, VELOCITY)
+    e = np.array([0.5, -1.0, 2.0])
+    t = 0.0
+    for dt in [1e-4, 1.05e-4] * 2000:
+        comp.advance(dt, e, ZERO3)
+        t += dt
+    np.testing.assert_allclose(comp.x_c[0], k_i * e * t, rtol=1e-9)
+    np.testing.assert_allclose(comp.x_c[1], k_c * e * math.sin(2.0 * t) / 2.0, rtol=1e-9)
+    np.testing.assert_allclose(comp.x_c[2], k_c * e * (1.0 - math.cos(2.0 * t)) / 2.0,
+                               rtol=1e-8)
+
+
 @pytest.mark.parametrize("tau_s", [0.0, 0.1])
 @pytest.mark.parametrize("omega", [0.3, 0.7, 1.5, 3.0])
 def test_that_a_known_harmonic_leaves_under_one_percent_after_six_periods(omega, tau_s):
@@ -148,8 +166,10 @@ def test_that_state_names_the_internal_model():
 
 
 def test_that_a_repeated_frequency_is_refused_with_its_name():
-    with pytest.raises(ValueError, match="omegas_rad_s: repeated frequency.*distinct"):
+    with pytest.raises(ValueError) as exc:
         SHCConfig(omegas_rad_s=(1.0, 1.0))
+    assert str(exc.value) == ("omegas_rad_s: repeated frequency in (1.0, 1.0), "
+                              "expected distinct values")
 
 
 def test_that_the_config_loads_from_toml_and_refuses_bad_values():
