@@ -12,12 +12,16 @@ temporary folder, so the working tree is never touched.
 
 CPU-heavy (tens of minutes on two cores): run it on purpose, in the background, and quote
 it (docs/testing.md lists the survivors). ``--survivors FILE`` writes every surviving
-mutant's diff there.
+mutant's diff there. Each module is its own mutmut run; ``--record FILE`` merges each
+module's row into a JSON file as soon as it is done (with the commit it ran on), and
+``--resume`` skips the modules already recorded there, so a long run can be stopped and
+taken up again, or made one module at a time.
 """
 
 from __future__ import annotations
 
 import argparse
+import datetime
 import json
 import os
 import re
@@ -166,6 +170,30 @@ def survivor_diffs(work: Path, names: list[str]) -> str:
     return "\n".join(out)
 
 
+def modules_of(target: Target) -> list[str]:
+    """The package's modules, one mutmut run each (``__init__`` files hold nothing to mutate)."""
+    return sorted(str(p.relative_to(ROOT)) for p in (ROOT / target.package).glob("*.py")
+                  if p.name != "__init__.py")
+
+
+def _commit() -> str:
+    out = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=ROOT, capture_output=True,
+                         text=True, check=False)
+    return out.stdout.strip() or "unknown"
+
+
+def load_record(path: Path) -> dict[str, dict]:
+    """``--record`` file → {module file: its row (module, killed, survived, other, commit…)}."""
+    if not path.exists():
+        return {}
+    return {r["file"]: r for r in json.loads(path.read_text(encoding="utf-8"))}
+
+
+def save_record(path: Path, record: dict[str, dict]) -> None:
+    path.write_text(json.dumps([record[k] for k in sorted(record)], indent=1) + "\n",
+                    encoding="utf-8")
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0],
                                  formatter_class=argparse.RawDescriptionHelpFormatter,
@@ -184,8 +212,14 @@ def main(argv: list[str] | None = None) -> int:
                     help="make the mutated copies under DIR and keep them")
     ap.add_argument("--read", type=Path, nargs="+", metavar="DIR",
                     help="run nothing: summarise the copies kept by an earlier --keep run")
+    ap.add_argument("--record", type=Path, metavar="FILE",
+                    help="merge each module's result into this JSON file as soon as it is done")
+    ap.add_argument("--resume", action="store_true",
+                    help="with --record: skip the modules already recorded there")
     ap.add_argument("--json", action="store_true", help="print a JSON list of results")
     args = ap.parse_args(argv)
+    if args.resume and not args.record:
+        ap.error("--resume needs --record FILE")
     if args.read:
         rows = []
         for work in args.read:
@@ -198,20 +232,32 @@ def main(argv: list[str] | None = None) -> int:
         targets = [t for t in targets if any(m.startswith(t.package + "/") for m in args.module)]
         if not targets:
             ap.error(f"--module {args.module} is in none of {[t.package for t in TARGETS]}")
-    log = open(args.log, "w", encoding="utf-8") if args.log else subprocess.DEVNULL
+    log = open(args.log, "a", encoding="utf-8") if args.log else subprocess.DEVNULL
+    record = load_record(args.record) if args.record else {}
     rows: list[dict] = []
     diffs: list[str] = []
     try:
         for target in targets:
-            mods = [m for m in args.module if m.startswith(target.package + "/")]
-            results, work = run_target(target, mods, args.max_children, args.keep, log)
-            rows += summarise(results)
-            if args.survivors:
-                names = [n for by in results.values() for k, v in by.items() if k in SURVIVED
-                         for n in v]
-                diffs.append(survivor_diffs(work, names))
-            if args.keep is None:
-                shutil.rmtree(work, ignore_errors=True)
+            mods = ([m for m in args.module if m.startswith(target.package + "/")]
+                    or modules_of(target))
+            for module in mods:
+                if args.resume and module in record:
+                    rows.append(record[module])
+                    continue
+                results, work = run_target(target, [module], args.max_children, args.keep, log)
+                done = summarise(results)
+                rows += done
+                if args.record:
+                    stamp = datetime.datetime.now(datetime.UTC).strftime("%Y-%m-%dT%H:%MZ")
+                    for r in done:
+                        record[module] = {**r, "file": module, "commit": _commit(), "at": stamp}
+                    save_record(args.record, record)
+                if args.survivors:
+                    names = [n for by in results.values() for k, v in by.items()
+                             if k in SURVIVED for n in v]
+                    diffs.append(survivor_diffs(work, names))
+                if args.keep is None:
+                    shutil.rmtree(work, ignore_errors=True)
     finally:
         if args.log:
             log.close()
