@@ -123,6 +123,23 @@ def _solve(m: list[list[float]], g: list[float]) -> list[float]:
     return x
 
 
+def _forecast_covariance(p: list[list[float]], dt: float, q: float
+                         ) -> tuple[float, float, float, float, float, float]:
+    """``P_f = A(T) P Aᵀ + V1(T)`` (eq. 22), ``V1`` of white jerk of spectral density ``q``;
+    the upper triangle (f00, f01, f02, f11, f12, f22). At ``dt = 0`` exactly P."""
+    h2 = 0.5 * dt * dt
+    r0 = [p[0][j] + dt * p[1][j] + h2 * p[2][j] for j in range(3)]
+    r1 = [p[1][j] + dt * p[2][j] for j in range(3)]
+    r2 = p[2]
+    d3 = dt * dt * dt
+    return (r0[0] + dt * r0[1] + h2 * r0[2] + q * d3 * dt * dt / 20.0,
+            r0[1] + dt * r0[2] + q * d3 * dt / 8.0,
+            r0[2] + q * d3 / 6.0,
+            r1[1] + dt * r1[2] + q * d3 / 3.0,
+            r1[2] + q * h2,
+            r2[2] + q * dt)
+
+
 def markov_parameters(dt: float, b: tuple[float, float, float], k: tuple[float, float, float],
                       n_f: int) -> list[float]:
     """``H_i = C Ā^(i−1) B``, i = 1..n_f: the response of the innovations to an input error
@@ -153,6 +170,7 @@ class AISE:
         self._ne, self._nf = ne, nf
         lt = self._lt = 2 * ne + 1
         self._r = cfg.meas_noise_m**2
+        self._q = cfg.jerk_noise_psd_m2_s5
         # Normalisation: z_n = z / σ, u = d h_ref / σ (h_ref = C B at the nominal step).
         self._h_ref = (1.0 / cfg.nominal_rate_hz) ** 3 / 6.0
         self._u_per_d = self._h_ref / cfg.meas_noise_m
@@ -190,34 +208,22 @@ class AISE:
         if dt < 0.0:
             self.dropped_out_of_order += 1
             return
-        p = self._p
-        if dt > 0.0:
-            h2 = 0.5 * dt * dt
-            b = (dt * h2 / 3.0, h2, dt)
-            x_fc = [[x0 + dt * x1 + h2 * x2 + b[0] * d, x1 + dt * x2 + b[1] * d, x2 + b[2] * d]
-                    for (x0, x1, x2), d in zip(self._x, self._d_hat, strict=True)]  # eq. (20)
-            # P_f = A P Aᵀ + Q(dt), Q of white jerk.
-            r0 = [p[0][j] + dt * p[1][j] + h2 * p[2][j] for j in range(3)]
-            r1 = [p[1][j] + dt * p[2][j] for j in range(3)]
-            r2 = p[2]
-            q = self.cfg.jerk_noise_psd_m2_s5
-            d3 = dt * dt * dt
-            f00 = r0[0] + dt * r0[1] + h2 * r0[2] + q * d3 * dt * dt / 20.0
-            f01 = r0[1] + dt * r0[2] + q * d3 * dt / 8.0
-            f02 = r0[2] + q * d3 / 6.0
-            f11 = r1[1] + dt * r1[2] + q * d3 / 3.0
-            f12 = r1[2] + q * h2
-            f22 = r2[2] + q * dt
-        else:  # duplicate time: fuse only
-            x_fc = [list(x) for x in self._x]
-            f00, f01, f02, f11, f12, f22 = p[0][0], p[0][1], p[0][2], p[1][1], p[1][2], p[2][2]
+        # eq. (20) with d̂ held; at a duplicate time (dt = 0) exactly the identity: fuse only
+        h2 = 0.5 * dt * dt
+        b = (dt * h2 / 3.0, h2, dt)
+        x_fc = []
+        for i in range(3):
+            (x0, x1, x2), d = self._x[i], self._d_hat[i]
+            x_fc.append([x0 + dt * x1 + h2 * x2 + b[0] * d, x1 + dt * x2 + b[1] * d,
+                         x2 + b[2] * d])
+        f00, f01, f02, f11, f12, f22 = _forecast_covariance(self._p, dt, q=self._q)
         s = f00 + self._r
         k = (f00 / s, f01 / s, f02 / s)
         z = [x_fc[i][0] - y[i] for i in range(3)]
         if dt > 0.0 and self.cfg.input_estimation:
             self._input_step(z, dt, b, k)
-        self._x = [[xf[0] - k[0] * zi, xf[1] - k[1] * zi, xf[2] - k[2] * zi]
-                   for xf, zi in zip(x_fc, z, strict=True)]
+        self._x = [[xf[0] - k[0] * z[i], xf[1] - k[1] * z[i], xf[2] - k[2] * z[i]]
+                   for i, xf in enumerate(x_fc)]
         # P = (I − K C) P_f, kept symmetric by construction.
         row0 = (f00, f01, f02)
         n00 = f00 - k[0] * row0[0]
@@ -238,12 +244,23 @@ class AISE:
         h2 = 0.5 * tau * tau
         b0, b1 = tau * h2 / 3.0, h2
         p, v, a = [0.0] * 3, [0.0] * 3, [0.0] * 3
-        for i, ((x0, x1, x2), d) in enumerate(zip(self._x, self._d_hat, strict=True)):
+        for i in range(3):
+            (x0, x1, x2), d = self._x[i], self._d_hat[i]
             p[i] = x0 + tau * x1 + h2 * x2 + b0 * d
             v[i] = x1 + tau * x2 + b1 * d
             a[i] = x2 + tau * d
         return TargetEstimate(t_s=t_s, p_enu_m=np.array(p), v_enu_m_s=np.array(v),
                               a_enu_m_s2=np.array(a))
+
+    def covariance(self, t_s: float) -> np.ndarray | None:
+        """The filter's own 3×3 covariance of ``[p, v, a]`` (every axis: same times, same
+        noise) propagated to ``t_s`` as the forecast (22) does; its ``[0, 0] + meas_noise_m²``
+        is the innovation variance of a measurement taken at ``t_s``. For consistency checks
+        (NEES/NIS), and the input-estimation error is modelled by V1 only."""
+        if self._t is None:
+            return None
+        f00, f01, f02, f11, f12, f22 = _forecast_covariance(self._p, t_s - self._t, self._q)
+        return np.array([[f00, f01, f02], [f01, f11, f12], [f02, f12, f22]])
 
     @property
     def converged(self) -> bool:
@@ -284,19 +301,19 @@ class AISE:
             pinv = self._p_inv[ax]
             for i in range(lt):
                 fi, pi = phi_f[i], r_d * phi[i]
-                row = [lam * r + fi * f + pi * q for r, f, q in zip(pinv[i], phi_f, phi,
-                                                                     strict=True)]
+                row_i = pinv[i]
+                row = [lam * row_i[j] + fi * phi_f[j] + pi * phi[j] for j in range(lt)]
                 row[i] += reset
                 pinv[i] = row
-            g = [f * e1 + r_d * q * e2 for f, q in zip(phi_f, phi, strict=True)]
+            g = [phi_f[j] * e1 + r_d * phi[j] * e2 for j in range(lt)]
             step = _solve(pinv, g)
             for j in range(lt):
                 th[j] -= step[j]
             u = sum(map(mul, phi, th))
             u = min(max(u, -u_max), u_max)
-            for col, value in zip(cols, phi, strict=True):
-                col.insert(0, value)
-                col.pop()
+            for j in range(lt):
+                cols[j].insert(0, phi[j])
+                cols[j].pop()
             uh.insert(0, u)
             uh.pop()
             self._d_hat[ax] = u / self._u_per_d
