@@ -55,6 +55,8 @@ import numpy as np
 from aaal_flight.estimation.types import TargetEstimate, TargetMeasurement
 from mocap.base.tomlconf import bounds
 
+AXES = range(3)  # ENU; the covariance and gain are shared, the regression is per axis
+
 
 @dataclass(frozen=True)
 class AISEConfig:
@@ -176,15 +178,15 @@ class AISE:
         self._u_per_d = self._h_ref / cfg.meas_noise_m
         self._u_max = cfg.jerk_max_m_s3 * self._u_per_d
         self._t: float | None = None
-        self._x = [[0.0, 0.0, 0.0] for _ in range(3)]  # axis × [p, v, a]
-        self._p = [[0.0] * 3 for _ in range(3)]  # shared covariance
+        self._x: list[list[float]] = []  # axis × [p, v, a], from the first measurement
+        self._p: list[list[float]] = []  # shared covariance, idem
         self._d_hat = [0.0, 0.0, 0.0]  # jerk estimate (m/s³) driving the next forecast
-        self._u_hist = [[0.0] * max(ne, nf) for _ in range(3)]  # u_{k−1}, u_{k−2}, …
-        self._z_hist = [[0.0] * (ne + 1) for _ in range(3)]  # z_k, …, z_{k−ne} (normalised)
-        self._phi_hist = [[[0.0] * nf for _ in range(lt)] for _ in range(3)]  # Φ by entry
-        self._theta = [[0.0] * lt for _ in range(3)]
+        self._u_hist = [[0.0] * max(ne, nf) for _ in AXES]  # u_{k−1}, u_{k−2}, …
+        self._z_hist = [[0.0] * (ne + 1) for _ in AXES]  # z_k, …, z_{k−ne} (normalised)
+        self._phi_hist = [[[0.0] * nf for _ in range(lt)] for _ in AXES]  # Φ by entry
+        self._theta = [[0.0] * lt for _ in AXES]
         self._p_inv = [[[cfg.r_inf if i == j else 0.0 for j in range(lt)] for i in range(lt)]
-                       for _ in range(3)]
+                       for _ in AXES]
         self._reset = (1.0 - cfg.forgetting) * cfg.r_inf
         self.n_updates = 0
         self.dropped_out_of_order = 0
@@ -197,8 +199,7 @@ class AISE:
         t = float(meas.t_meas_s)
         if self._t is None:
             self._t = t
-            for i in range(3):
-                self._x[i] = [y[i], 0.0, 0.0]
+            self._x = [[y[i], 0.0, 0.0] for i in AXES]
             c = self.cfg
             self._p = [[self._r, 0.0, 0.0], [0.0, c.init_vel_std_m_s**2, 0.0],
                        [0.0, 0.0, c.init_acc_std_m_s2**2]]
@@ -212,14 +213,14 @@ class AISE:
         h2 = 0.5 * dt * dt
         b = (dt * h2 / 3.0, h2, dt)
         x_fc = []
-        for i in range(3):
+        for i in AXES:
             (x0, x1, x2), d = self._x[i], self._d_hat[i]
             x_fc.append([x0 + dt * x1 + h2 * x2 + b[0] * d, x1 + dt * x2 + b[1] * d,
                          x2 + b[2] * d])
         f00, f01, f02, f11, f12, f22 = _forecast_covariance(self._p, dt, q=self._q)
         s = f00 + self._r
         k = (f00 / s, f01 / s, f02 / s)
-        z = [x_fc[i][0] - y[i] for i in range(3)]
+        z = [x_fc[i][0] - y[i] for i in AXES]
         if dt > 0.0 and self.cfg.input_estimation:
             self._input_step(z, dt, b, k)
         self._x = [[xf[0] - k[0] * z[i], xf[1] - k[1] * z[i], xf[2] - k[2] * z[i]]
@@ -244,7 +245,7 @@ class AISE:
         h2 = 0.5 * tau * tau
         b0, b1 = tau * h2 / 3.0, h2
         p, v, a = [0.0] * 3, [0.0] * 3, [0.0] * 3
-        for i in range(3):
+        for i in AXES:
             (x0, x1, x2), d = self._x[i], self._d_hat[i]
             p[i] = x0 + tau * x1 + h2 * x2 + b0 * d
             v[i] = x1 + tau * x2 + b1 * d
@@ -286,7 +287,7 @@ class AISE:
         inv_h_ref = 1.0 / self._h_ref
         h = [hi * inv_h_ref for hi in markov_parameters(dt, b, k, nf)]
         lam, reset, r_d, u_max = self.cfg.forgetting, self._reset, self.cfg.r_d, self._u_max
-        for ax in range(3):
+        for ax in AXES:
             zh = self._z_hist[ax]
             zh.insert(0, z[ax] * inv_sigma)
             zh.pop()
