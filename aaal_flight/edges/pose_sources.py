@@ -344,18 +344,28 @@ class CameraSource:
             if state is None:
                 self.no_state += 1
                 continue
-            det = await asyncio.to_thread(self.detector.detect, image, t_img, state.q_wxyz)
+            q_hint = state.q_wxyz
+            det = await asyncio.to_thread(self.detector.detect, image, t_img, q_hint)
             self.processed += 1
             if det is None:
+                self._record(t_img, seq, q_hint, False, None)
                 continue
             self.detected += 1
             self.t_marker_s = t_img
             state = await self._state_at(t_img)
+            # recorded before the measurement is handed over: the log keeps that order
+            self._record(t_img, seq, q_hint, True, state)
             if state is None:
                 self.no_state += 1
                 continue
             p = pad_position_world(state.p_enu_m, state.q_wxyz, det.p_pad_body_m)
             self._out.append(TargetMeasurement(t_meas_s=t_img, p_enu_m=p))
+
+    def _record(self, t_img: float, seq: int, q_hint: np.ndarray, detected: bool,
+                state: FollowerState | None) -> None:
+        """The detector's inputs and outcome for one frame, into the flight log (replay)."""
+        if self.recorder is not None:
+            self.recorder.camera_detection(t_img, seq, q_hint, detected, state, self.clock())
 
     async def _state_at(self, t_img: float) -> FollowerState | None:
         """The follower's state at the capture time, after waiting (until ``state_wait_s``

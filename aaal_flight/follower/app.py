@@ -168,7 +168,8 @@ class FlightApp:
         self.log = FlightLog(new_flight_dir(self._log_root, self._label),
                              meta={"config": asdict(cfg), "t_start_s": self.clock()},
                              fsync_period_s=cfg.log.fsync_period_s, clock=self.clock,
-                             camera_frame_every=cfg.log.camera_frame_every, live=self.live)
+                             camera_frame_every=cfg.log.camera_frame_every,
+                             camera_format=cfg.log.camera_format, live=self.live)
         self.source.recorder = self.log  # the raw inputs, for aaal replay
         self.result.log_dir = str(self.log.dir)
         if self._live_note:

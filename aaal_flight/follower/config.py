@@ -33,6 +33,9 @@ class LogConfig:
     fsync_period_s: float = field(default=1.0, metadata=bounds(0.05, 60.0))
     # keep every n-th camera frame in the flight log (1: every frame, as aaal replay wants)
     camera_frame_every: int = field(default=1, metadata=bounds(1, 1000))
+    # how frames are kept: "jpeg" (q90, small) or "png" (lossless, larger: aaal replay
+    # --set camera.… then re-detects them exactly; docs/flight-log.md "Replay")
+    camera_format: Literal["jpeg", "png"] = "jpeg"
     # the same channels served live to Foxglove (off by default; aaal_flight/log/live.py)
     live: LiveConfig = field(default_factory=LiveConfig)
     report: bool = True  # render the report plots at the end of the flight

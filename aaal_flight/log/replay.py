@@ -23,6 +23,7 @@ from typing import Any
 import numpy as np
 
 from aaal_flight.core.types import FollowerState, TargetMeasurement
+from aaal_flight.log.writer import CAMERA_TOPIC, DETECTION_TOPIC
 from aaal_flight.loop.messages import LinkStatus, SourceStatus, TickInput, TickOutput
 
 MEASUREMENT_TOPIC = "/aaal/measurement"
@@ -121,6 +122,11 @@ class ReplayResult:
     max_setpoint_diff: float = 0.0  # largest |replayed − logged| over q and thrust
     setpoints_missing: int = 0  # ticks where one side sent a setpoint and the other did not
     redetected: int = 0  # camera measurements detected again (--set camera.…)
+    # the exact re-detection (logs with /camera/detection): frames the log lacks (the flight's
+    # own detection kept) and frames re-detected from JPEG (not the flight's pixels)
+    redetect_missing: int = 0
+    redetect_lossy: int = 0
+    redetect_mode: str = ""  # "exact" (the flight's frames and inputs), "approximate", ""
     t_s: np.ndarray = field(default_factory=lambda: np.zeros(0))
     logged: np.ndarray = field(default_factory=lambda: np.zeros((0, 5)))  # q_wxyz, thrust
     replayed: np.ndarray = field(default_factory=lambda: np.zeros((0, 5)))
@@ -129,7 +135,9 @@ class ReplayResult:
     def as_dict(self) -> dict[str, Any]:
         return {"ticks": self.ticks, "measurements": self.measurements,
                 "overrides": self.overrides, "max_setpoint_diff": self.max_setpoint_diff,
-                "redetected": self.redetected,
+                "redetected": self.redetected, "redetect_mode": self.redetect_mode,
+                "redetect_missing": self.redetect_missing,
+                "redetect_lossy": self.redetect_lossy,
                 "setpoints_missing": self.setpoints_missing}
 
 
@@ -159,18 +167,36 @@ def replay(log: str | Path, overrides: list[str] | None = None,
     loop, cfg = build_loop(meta, overrides, f"{Path(log) / 'meta.json'} + --set")
     res = ReplayResult(overrides=overrides)
     t, logged, replayed, q = [], [], [], []
-    fresh, t_first_tick = _redetected(log, cfg, overrides)
+    exact = _exact_redetector(log, cfg, overrides)
+    fresh, t_first_tick = ([], None) if exact is not None else _redetected(log, cfg, overrides)
     res.redetected = len(fresh)
+    res.redetect_mode = "exact" if exact is not None else "approximate" if fresh else ""
+    # the flight's camera measurements to stand in for: capture time → the re-detection
+    pending: dict[float, TargetMeasurement | None] = {}
     k_fresh = 0
-    msgs = iter_messages(log, [MEASUREMENT_TOPIC, TICK_INPUT_TOPIC, PRESTREAM_TOPIC])
+    topics = [MEASUREMENT_TOPIC, TICK_INPUT_TOPIC, PRESTREAM_TOPIC]
+    if exact is not None:
+        topics += [CAMERA_TOPIC, DETECTION_TOPIC]
+    msgs = iter_messages(log, topics)
     for m in tqdm(msgs, desc="replay", unit="msg", disable=not progress, leave=False):
         d = m.json()
         if m.topic == PRESTREAM_TOPIC:
             loop.prestream(float(d["t_s"]), _uvec(d["q_wxyz"]), float(d["thrust_norm"]))
             continue
+        if m.topic == CAMERA_TOPIC:
+            exact.frame(d)
+            continue
+        if m.topic == DETECTION_TOPIC:
+            _redetect_one(exact, d, pending, loop, res)
+            continue
         if m.topic == MEASUREMENT_TOPIC:
             meas, t_now = decode_measurement(d)
-            if t_first_tick is not None and meas.t_meas_s >= t_first_tick:
+            if meas.t_meas_s in pending:  # the flight's detection of a re-detected frame
+                meas = pending.pop(meas.t_meas_s)
+                if meas is None:
+                    continue  # the changed detector did not find the pad there
+                res.redetected += 1
+            elif t_first_tick is not None and meas.t_meas_s >= t_first_tick:
                 continue  # re-detected instead (below)
             loop.measure(meas, t_now_s=t_now)
             res.measurements += 1
@@ -192,6 +218,8 @@ def replay(log: str | Path, overrides: list[str] | None = None,
         res.ticks += 1
     if not t:
         raise ValueError(f"{log}: no {TICK_INPUT_TOPIC} messages (a log from before replay?)")
+    if exact is not None:
+        res.redetect_missing, res.redetect_lossy = exact.missing + exact.refused, exact.lossy
     res.t_s, res.logged, res.replayed = np.array(t), np.array(logged), np.array(replayed)
     res.q_logic = np.array(q, dtype=float)
     both = ~np.isnan(res.logged[:, 0]) & ~np.isnan(res.replayed[:, 0])
@@ -199,6 +227,34 @@ def replay(log: str | Path, overrides: list[str] | None = None,
     if both.any():
         res.max_setpoint_diff = float(np.max(np.abs(res.replayed[both] - res.logged[both])))
     return res
+
+
+def _exact_redetector(log: str | Path, cfg, overrides: list[str]):
+    """A :class:`~aaal_flight.log.redetect.Redetector` when ``--set camera.…`` changes a camera
+    flight whose log has ``/camera/detection`` (the first comes with the first processed
+    frame, early in the file), else None."""
+    from aaal_flight.log.reader import iter_messages
+    from aaal_flight.log.redetect import Redetector, wants_redetect
+    if not wants_redetect(overrides) or cfg.source != "camera":
+        return None
+    if next(iter(iter_messages(log, [DETECTION_TOPIC])), None) is None:
+        return None
+    return Redetector(cfg.camera)
+
+
+def _redetect_one(exact, d: dict[str, Any], pending: dict, loop, res: ReplayResult) -> None:
+    """One ``/camera/detection`` record: its frame through the changed detector. A frame the
+    flight made a measurement of waits for that measurement's message (same hand-over);
+    one found only now is handed over when the flight finished the frame."""
+    status, meas = exact.record(d)
+    if status == "missing":
+        return  # the frame is not in the log: the flight's own detection stays
+    if d.get("detected") and d.get("state") is not None:
+        pending[float(d["t_capture_s"])] = meas
+    elif meas is not None:
+        loop.measure(meas, t_now_s=float(d["t_done_s"]))
+        res.measurements += 1
+        res.redetected += 1
 
 
 def _redetected(log: str | Path, cfg, overrides: list[str]):

@@ -55,6 +55,8 @@ SCHEMAS: dict[str, dict[str, Any]] = {
     "aaal.TickInput": {"title": "aaal.TickInput", "type": "object"},
     "aaal.Measurement": {"title": "aaal.Measurement", "type": "object"},
     "aaal.Prestream": {"title": "aaal.Prestream", "type": "object"},
+    # each frame the camera source's detector processed, with the state it was given
+    "aaal.CameraDetection": {"title": "aaal.CameraDetection", "type": "object"},
 }
 
 # foxglove.Log levels
@@ -92,9 +94,11 @@ def frame_transform(t_s: float, child: str, p_enu_m: Sequence[float],
             "translation": _vec(p_enu_m), "rotation": _quat(q_wxyz)}
 
 
-def compressed_image(t_capture_s: float, jpeg: bytes, frame_id: str = "camera") -> dict[str, Any]:
+def compressed_image(t_capture_s: float, data: bytes, frame_id: str = "camera",
+                     fmt: str = "jpeg") -> dict[str, Any]:
+    """``fmt``: ``"jpeg"`` or ``"png"`` (the two Foxglove's CompressedImage names)."""
     return {"timestamp": stamp(t_capture_s), "frame_id": frame_id,
-            "data": base64.b64encode(jpeg).decode("ascii"), "format": "jpeg"}
+            "data": base64.b64encode(data).decode("ascii"), "format": fmt}
 
 
 def log_entry(t_s: float, kind: str, text: str, level: int = LOG_INFO) -> dict[str, Any]:

@@ -16,8 +16,9 @@ A flight directory holds
     mocap's pose of the follower itself, logged only (:mod:`aaal_flight.log.own_pose`);
   - raw inputs, so a flight can be re-run (``aaal replay``): ``/mocap/<body>``
     (``aaal.MocapSample``, every sample with its capture and receive times) and
-    ``/camera/image`` (``foxglove.CompressedImage``, JPEG, every ``camera_frame_every``-th
-    frame, stamped with its capture time);
+    ``/camera/image`` (``foxglove.CompressedImage``, JPEG or lossless PNG, every
+    ``camera_frame_every``-th frame, stamped with its capture time) and ``/camera/detection``
+    (``aaal.CameraDetection``: each frame the detector processed, with its inputs);
   - ``/ground/commands`` and ``/ground/telemetry`` (``aaal.Record``): the ground-link
     traffic — each accepted operator command, each telemetry sample sent to the console;
   - ``/px4/clock`` (``aaal.VehicleClock``): PX4's boot-time offset (local − boot) as
@@ -72,6 +73,8 @@ META = "meta.json"
 TICK_TOPIC, EVENT_TOPIC, LOG_TOPIC = "/aaal/tick", "/aaal/events", "/aaal/log"
 FOLLOWER_TOPIC, CARRIER_TOPIC, TF_TOPIC = "/follower/pose", "/carrier/estimate", "/tf"
 CAMERA_TOPIC, CLOCK_TOPIC, MOCAP_PREFIX = "/camera/image", "/px4/clock", "/mocap/"
+DETECTION_TOPIC = "/camera/detection"  # each frame the detector processed (exact re-detection)
+CAMERA_FORMATS = {"jpeg": ".jpg", "png": ".png"}
 GROUND_COMMAND_TOPIC, GROUND_TELEMETRY_TOPIC = "/ground/commands", "/ground/telemetry"
 # the follower's own mocap pose (aaal_flight/log/own_pose.py), and its /tf child frame
 FOLLOWER_MOCAP_TOPIC, FOLLOWER_MOCAP_FRAME = "/follower/mocap", "follower_mocap"
@@ -90,6 +93,7 @@ class FlightLog:
                  fsync_period_s: float = 1.0, clock: Callable[[], float] = time.monotonic, *,
                  flush_period_s: float = 0.05, chunk_size_bytes: int = 64 * 1024,
                  camera_frame_every: int = 1, jpeg_quality: int = 90,
+                 camera_format: str = "jpeg",
                  queue_max: int = 20000, fsync: Callable[[int], None] = os.fsync,
                  live: Any = None) -> None:
         self.dir = Path(directory)
@@ -101,6 +105,10 @@ class FlightLog:
         self._chunk_size = chunk_size_bytes
         self.camera_frame_every = max(1, int(camera_frame_every))
         self.jpeg_quality = int(jpeg_quality)
+        if camera_format not in CAMERA_FORMATS:
+            raise ValueError(f"camera_format: {camera_format!r}, expected one of "
+                             f"{sorted(CAMERA_FORMATS)}")
+        self.camera_format = camera_format  # png: lossless, what exact re-detection needs
         self.failed: str | None = None  # why writing stopped, if it did
         self.rows = 0  # tick rows handed to the OS
         self.lost_rows = 0  # tick rows that never reached the file
@@ -180,10 +188,23 @@ class FlightLog:
         self._put(("own", msg.t_capture_s, msg))
 
     def camera_frame(self, t_capture_s: float, seq: int, image: np.ndarray) -> None:
-        """One raw camera frame (encoded as JPEG in the writer thread)."""
+        """One raw camera frame (encoded as JPEG or PNG in the writer thread)."""
         self._frames_seen += 1
         if (self._frames_seen - 1) % self.camera_frame_every == 0:
             self._put(("frame", t_capture_s, (seq, image)))
+
+    def camera_detection(self, t_capture_s: float, seq: int, q_hint_wxyz: Any,
+                         detected: bool, state: Any, t_done_s: float) -> None:
+        """One frame the camera source's detector processed, in processing order: the
+        attitude it was given (``q_hint_wxyz``), whether it found the pad, the follower state
+        that placed it (a ``FollowerState`` or None) and when it was done. With the frames
+        kept losslessly this is all ``aaal replay --set camera.…`` needs to detect them again
+        exactly (:mod:`aaal_flight.log.redetect`). Floats as JSON's round-trip repr."""
+        st = None if state is None else {
+            "t_s": state.t_s, "p_enu_m": state.p_enu_m, "q_wxyz": state.q_wxyz}
+        self._put(("record", t_capture_s, (DETECTION_TOPIC, "aaal.CameraDetection", jsonable({
+            "t_capture_s": t_capture_s, "seq": int(seq), "q_hint_wxyz": q_hint_wxyz,
+            "detected": bool(detected), "state": st, "t_done_s": t_done_s}, str))))
 
     def vehicle_clock(self, t_s: float, offset_s: float | None, resets: int = 0) -> None:
         """PX4's boot-time offset (local − boot, s) at ``t_s``: written when it moves by 10 µs
@@ -330,11 +351,13 @@ class FlightLog:
         elif kind == "frame":
             import cv2
             seq, image = body
-            ok, jpeg = cv2.imencode(".jpg", image, [cv2.IMWRITE_JPEG_QUALITY, self.jpeg_quality])
+            params = ([cv2.IMWRITE_JPEG_QUALITY, self.jpeg_quality]
+                      if self.camera_format == "jpeg" else [])  # png: OpenCV's default level
+            ok, data = cv2.imencode(CAMERA_FORMATS[self.camera_format], image, params)
             if not ok:
                 self._lose(item)
                 return
-            msg = schemas.compressed_image(t_s, jpeg.tobytes())
+            msg = schemas.compressed_image(t_s, data.tobytes(), fmt=self.camera_format)
             msg["seq"] = int(seq)  # beyond the schema: the capture's own counter, for replay
             self._emit(CAMERA_TOPIC, "foxglove.CompressedImage", t_s, msg)
 

@@ -76,7 +76,8 @@ async def test_that_a_mocap_dry_run_lands_on_the_circling_carrier(tmp_path):
 def test_that_a_camera_dry_run_lands_through_the_cli_and_prints_json(tmp_path):
     out = subprocess.run(
         [sys.executable, "-m", "aaal_flight", "dry-run", "--source", "camera", "--estimator",
-         "kf", "--omega-rad-s", "0.5", "--log-dir", str(tmp_path), "--json"],
+         "kf", "--omega-rad-s", "0.5", "--log-dir", str(tmp_path), "--json",
+         "--set", "log.camera_format=png"],  # lossless frames: re-detection is exact
         capture_output=True, text=True, timeout=240)
     # the summary (stdout) says why a flight did not land; the progress (stderr) says when
     assert out.returncode == 0, f"{out.stdout[-3000:]}\n{out.stderr[-2000:]}"
@@ -107,10 +108,17 @@ def test_that_a_camera_dry_run_lands_through_the_cli_and_prints_json(tmp_path):
     assert off < 0.05, f"the pad had moved {off:.3f} m before the first control tick"
     assert (ticks["v_t_x"][0] ** 2 + ticks["v_t_y"][0] ** 2) ** 0.5 < 0.1
     assert (log_dir / "report" / "px4_overlay.png").exists()
-    # a changed detector sees the logged frames again (--set camera.…): the pad is found in
-    # them as in flight (close to, not bit for bit: docs/flight-log.md "Replay")
-    again = replay(log_dir, ["camera.state_wait_s=0.03"])
-    assert again.ticks == d["ticks"] and again.redetected > 0.5 * c["frames_detected"]
+    # the detector sees the logged frames again (--set camera.…): with the frames kept as
+    # PNG and the detector's inputs logged, an unchanged detector key gives back every
+    # setpoint (frames before the first tick too: docs/flight-log.md "Replay")
+    again = replay(log_dir, ["camera.layout.dictionary=DICT_4X4_100"])
+    assert again.redetect_mode == "exact" and again.redetect_missing == 0
+    assert again.redetect_lossy == 0 and again.redetected >= c["frames_detected"] - 1
+    assert again.ticks == d["ticks"] and again.setpoints_missing == 0
+    assert again.max_setpoint_diff <= 1e-9, again.as_dict()
+    # a changed detector (focal length 2 % off) places the pad elsewhere: other commands
+    other = replay(log_dir, ["camera.camera.fx_px=510"])
+    assert other.redetect_mode == "exact" and other.max_setpoint_diff > 1e-3
 
 
 def test_that_every_estimator_and_compensator_is_offered_by_the_cli():

@@ -74,6 +74,30 @@ def test_that_camera_frames_can_be_thinned(tmp_path):
     assert seqs == [0, 3, 6, 9]
 
 
+def test_that_png_frames_read_back_pixel_for_pixel_and_jpeg_ones_do_not(tmp_path):
+    import base64
+
+    from aaal_flight.log.redetect import _decode
+    rng = np.random.default_rng(1)
+    colour = rng.integers(0, 256, (48, 64, 3), dtype=np.uint8)
+    grey = rng.integers(0, 256, (48, 64), dtype=np.uint8)
+    for fmt in ("png", "jpeg"):
+        with FlightLog(tmp_path / fmt, camera_format=fmt) as log:
+            log.camera_frame(1.0, 0, colour)
+            log.camera_frame(1.1, 1, grey)
+        imgs = [m.json() for m in iter_messages(tmp_path / fmt, ["/camera/image"])]
+        assert [i["format"] for i in imgs] == [fmt, fmt]
+        back = [_decode(i) for i in imgs]
+        assert back[0].shape == colour.shape and back[1].shape == grey.shape
+        same = np.array_equal(back[0], colour) and np.array_equal(back[1], grey)
+        assert same == (fmt == "png")
+        assert base64.b64decode(imgs[0]["data"])[:4] == (b"\x89PNG" if fmt == "png"
+                                                          else b"\xff\xd8\xff\xe0")
+    import pytest
+    with pytest.raises(ValueError, match="camera_format"):
+        FlightLog(tmp_path / "bad", camera_format="bmp")
+
+
 def test_that_the_csv_export_opens_as_one_time_column_per_file(tmp_path):
     _flight(tmp_path / "f")
     out = _aaal("log", "export", str(tmp_path / "f"), "--csv", "--json")
