@@ -16,7 +16,9 @@ def register(subparsers) -> None:
         "did, and compare the setpoints with the logged ones. Without --set the largest "
         "difference is 0 (the replay is exact); with --set (e.g. "
         "controller.estimator.kind=aise) it shows what that loop would have commanded on the "
-        "same inputs (open loop: the follower's logged path is what it flew).")
+        "same inputs (open loop: the follower's logged path is what it flew). --set camera.… "
+        "detects the logged frames again, exactly when they were logged as PNG "
+        "(log.camera_format = \"png\"; docs/flight-log.md).")
     p.add_argument("log", help="flight log directory (holds flight.mcap and meta.json)")
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
                    help="change the flight's configuration, e.g. "
@@ -25,7 +27,8 @@ def register(subparsers) -> None:
                    help="write LOG/report/replay.png: logged vs replayed tilt and thrust")
     p.add_argument("--json", action="store_true",
                    help="print {ticks, measurements, overrides, max_setpoint_diff, "
-                   "setpoints_missing} as JSON")
+                   "setpoints_missing, redetected, redetect_mode, redetect_missing, "
+                   "redetect_lossy} as JSON")
     p.set_defaults(func=run)
 
 
