@@ -68,3 +68,50 @@ async def test_that_only_checked_follower_samples_are_logged_and_the_refused_cou
         assert np.allclose([pos["x"], pos["y"], pos["z"]], p)
         assert r["t_capture_s"] == t and r["t_receive_s"] >= t
     assert {x["child_frame_id"] for x in tf} == {"follower_mocap"}
+
+
+async def test_that_the_followers_samples_never_reach_the_carrier_measurements(tmp_path):
+    # the mocap source's own session gives the log a subscriber of its own for the follower:
+    # its samples (good or hostile) are not carrier measurements and do not move the carrier
+    # stream's counters, which the supervisor watches
+    from aaal_flight.edges.pose_sources import MocapSource, MocapSourceConfig
+    from aaal_flight.edges.state_history import StateHistory
+    port = free_tcp_port()
+    pub_s = open_session(loopback_config(listen_port=port))
+    carrier, follower = PosePublisher(pub_s, "carrier"), PosePublisher(pub_s, "follower")
+    src = MocapSource(MocapSourceConfig(zenoh=loopback_config(connect_ports=[port]),
+                                        pad_offset_body_m=(0.0, 0.0, 0.0), wait_publisher_s=5.0),
+                      StateHistory(span_s=2.0))
+    log = FlightLog(tmp_path / "f")
+
+    async def keep_publishing_carrier():
+        while True:
+            carrier.publish(time.monotonic(), (5.0, 0.0, 1.0), (1.0, 0.0, 0.0, 0.0))
+            await asyncio.sleep(0.01)
+    feeder = asyncio.create_task(keep_publishing_carrier())
+    try:
+        await src.start()
+        own = OwnPoseLog(src.subscribe_body("follower"), "follower", log)
+        meas = []
+        for k in range(20):
+            bad = k % 2 == 1  # every other one a 7 m jump
+            follower.publish(time.monotonic(), (8.0 if bad else 1.0, 0.0, 1.0),
+                             (1.0, 0.0, 0.0, 0.0))
+            pub_s.put("aaal/mocap/follower/pose", b"garbage")
+            await asyncio.sleep(0.02)
+            meas += src.drain()
+            own.drain()
+        status = src.status()
+    finally:
+        feeder.cancel()
+        await src.stop()
+        carrier.close()
+        follower.close()
+        pub_s.close()
+    c = own.counters()
+    log.close()
+    assert meas and all(np.allclose(m.p_enu_m, (5.0, 0.0, 1.0)) for m in meas)
+    assert c["logged"] >= 8 and c["rejected"] >= 8 and c["malformed"] >= 15, c
+    assert status.mocap_rejected == 0 and status.mocap_malformed == 0, status
+    assert {m.json()["body"] for m in iter_messages(tmp_path / "f", ["/mocap/follower"])} == \
+        {"follower"}
