@@ -143,8 +143,16 @@ class Redetector:
         None)``."""
         from aaal_flight.vision.capture import CaptureError, fit_camera_to_frame
         from aaal_flight.vision.world import pad_position_world
-        t_img = float(rec["t_capture_s"])  # the exact float the flight used, not the ns stamp
-        fr = self._take(int(rec["seq"]), t_img)
+        try:  # the exact float the flight used (not the image's ns stamp), and its inputs
+            t_img, seq = float(rec["t_capture_s"]), int(rec["seq"])
+            q_hint = _vec_or_none(rec.get("q_hint_wxyz"))
+            st = rec.get("state")
+            p_f = None if st is None else _vec_or_none(st["p_enu_m"])
+            q_f = None if st is None else _vec_or_none(st["q_wxyz"])
+        except (KeyError, TypeError, ValueError):  # a record that is not one: refused
+            self.refused += 1
+            return "missing", None
+        fr = self._take(seq, t_img)
         img = None if fr is None else _decode(fr)
         if fr is None or img is None:
             self.missing += fr is None
@@ -163,15 +171,11 @@ class Redetector:
         if img.shape[:2] != (cam.height_px, cam.width_px):
             self.refused += 1
             return "missing", None
-        q_hint = _vec_or_none(rec.get("q_hint_wxyz"))
         det = self.detector.detect(img, t_img, q_hint)
         self.processed += 1
-        st = rec.get("state")
-        if det is None or st is None:
+        if det is None or p_f is None or q_f is None:
             return "done", None
-        p = pad_position_world(_vec_or_none(st["p_enu_m"]), _vec_or_none(st["q_wxyz"]),
-                               det.p_pad_body_m)
-        return "done", TargetMeasurement(t_img, p)
+        return "done", TargetMeasurement(t_img, pad_position_world(p_f, q_f, det.p_pad_body_m))
 
 
 def _vec_or_none(v: Any) -> np.ndarray | None:

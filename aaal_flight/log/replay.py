@@ -250,9 +250,9 @@ def _redetect_one(exact, d: dict[str, Any], pending: dict, loop, res: ReplayResu
     if status == "missing":
         return  # the frame is not in the log: the flight's own detection stays
     if d.get("detected") and d.get("state") is not None:
-        pending[float(d["t_capture_s"])] = meas
+        pending[meas.t_meas_s if meas is not None else float(d["t_capture_s"])] = meas
     elif meas is not None:
-        loop.measure(meas, t_now_s=float(d["t_done_s"]))
+        loop.measure(meas, t_now_s=float(d.get("t_done_s", meas.t_meas_s)))
         res.measurements += 1
         res.redetected += 1
 
