@@ -173,9 +173,13 @@ class Controller:
         u_wanted = u_ff + u_fb
         u_a = limit_acceleration(u_ff, u_fb, cfg.vehicle)
         if self.q == SYNC and cfg.acquisition.enabled and cfg.acquisition.view_limit_in_sync:
-            # keep the pad in view: scale what the feedback adds to the feed-forward
-            keep = np.array([u_ff[0], u_ff[1], u_a[2]])
-            s = self._view_scale(keep, u_a - keep, follower, target)
+            # keep the pad in view: scale what the feedback adds to the feed-forward, the
+            # vertical feedback too — a descent lowers the thrust, and the same horizontal
+            # acceleration then needs more tilt (at the hand-over from the watch phase the
+            # descent to h_sync cut u_z to g/3 and tilted a 1.8 m/s² feed-forward to 30°, the
+            # pad out of view even at s = 0, so the limit gave up: docs/control.md §9)
+            keep = np.array([u_ff[0], u_ff[1], max(u_ff[2], u_a[2])])  # a climb only helps
+            s = self._view_scale(keep, u_a - keep, follower, target, scale_vertical=True)
             u_a = keep + s * (u_a - keep)
         self._e_v_prev = e_v
         self._excess_prev = u_a - u_wanted
@@ -204,14 +208,14 @@ class Controller:
             age >= acq.watch_min_s and (not acq.require_converged or self.estimator.converged))
 
     def _view_scale(self, keep: np.ndarray, scaled: np.ndarray, follower: FollowerState,
-                    target: TargetEstimate) -> float:
+                    target: TargetEstimate, scale_vertical: bool = False) -> float:
         acq = self.cfg.acquisition
         # where the pad will be when the attitude has followed the command (about τ later)
         lead = acq.view_lead_s
         r = (target.p_enu_m + lead * target.v_enu_m_s) - (follower.p_enu_m
                                                           + lead * follower.v_enu_m_s)
         return view_scale(keep, scaled, r, self._yaw or 0.0, self.cfg.vehicle, acq.camera,
-                          acq.view_margin_px)
+                          acq.view_margin_px, scale_vertical=scale_vertical)
 
     def _watch_step(self, follower: FollowerState, target: TargetEstimate, e_p: np.ndarray
                     ) -> tuple[AttitudeThrustCommand, ControllerRecord]:

@@ -103,13 +103,16 @@ def _attitude(u_a: np.ndarray, yaw_rad: float, vm: VehicleModel) -> np.ndarray:
 
 def view_scale(u_keep: np.ndarray, u_scaled: np.ndarray, r_pad_world_m: np.ndarray,
                yaw_rad: float, vm: VehicleModel, cam: CameraModel, margin_px: float,
-               iterations: int = 12) -> float:
+               iterations: int = 12, scale_vertical: bool = False) -> float:
     """Largest ``s ∈ [0, 1]`` with the pad in view under the attitude commanded by
-    ``u_keep + s·u_scaled`` (the horizontal part of ``u_scaled`` only; its vertical part is
-    kept whole). 1 when the pad is in view anyway or out of view even at s = 0."""
-    us = np.array([float(u_scaled[0]), float(u_scaled[1]), 0.0])
+    ``u_keep + s·u_scaled`` (the horizontal part of ``u_scaled`` only, its vertical part kept
+    whole; with ``scale_vertical`` all of it). 1 when the pad is in view anyway or out of view
+    even at s = 0."""
+    us = np.array(u_scaled, dtype=float)
     base = np.array(u_keep, dtype=float)
-    base[2] += float(u_scaled[2])
+    if not scale_vertical:
+        base[2] += float(us[2])
+        us[2] = 0.0
 
     def ok(s: float) -> bool:
         return in_view(r_pad_world_m, _attitude(base + s * us, yaw_rad, vm), cam, margin_px)

@@ -184,6 +184,35 @@ def test_that_the_watch_phase_starts_when_the_controller_flies_not_at_the_first_
     assert not ctl._watching  # and it ends watch_max_s after the first step
 
 
+@pytest.mark.parametrize("vz", [0.0, 0.5, 1.0])
+def test_that_the_view_limit_in_sync_also_holds_back_the_descent_that_tilts_the_pad_out(vz):
+    """The hand-over from the watch phase: 1.5 m above h_sync, still climbing at ``vz``, the pad
+    (circling at 1.5 rad/s) 0.3 m off. The descent to h_sync cut u_z (to g/3 in the dry run),
+    so the same horizontal command needed 45° of tilt and the pad left the view even with the
+    feedback scaled to 0 — the limit gave up; scaling the descent keeps it in view (the dry run
+    lost the pad at every hand-over, issue 17 item 5)."""
+    cfg = ControllerConfig(compensator=CompensatorConfig(kind="shc"),
+                           estimator=EstimatorConfig(kind="harmonic"),
+                           acquisition=AcquisitionConfig(enabled=True, watch_min_s=0.0,
+                                                         watch_max_s=0.0,
+                                                         view_limit_in_sync=True))
+    ctl = make_controller(cfg)
+    w = 1.5
+
+    def pad(t: float) -> np.ndarray:
+        return np.array([math.cos(w * t), math.sin(w * t), 1.0])
+
+    for k in range(31):
+        ctl.measure(TargetMeasurement(k / 30, pad(k / 30)))
+    p_f = pad(1.0) + np.array([0.3, 0.0, 1.5])
+    cmd, rec = ctl.step(FollowerState(1.0, p_f, np.array([0.0, 0.0, vz]),
+                                      np.array([1.0, 0.0, 0.0, 0.0])))
+    assert rec.q == 0
+    r_body = quat_to_rotmat(cmd.q_wxyz)
+    assert in_view(pad(1.0) - p_f, r_body, CAM, 0.0)
+    assert math.degrees(math.acos(r_body[2, 2])) < 30.0
+
+
 def test_that_the_fast_start_gives_a_usable_omega_from_a_third_of_a_second_of_frames():
     w, r = 2.2, 1.0
     err = {}
