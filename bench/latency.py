@@ -136,7 +136,9 @@ async def measure(rate_hz: float, seconds: float, pose_rate_hz: float,
                 out = sup.step(SupervisorInput(
                     t_s=t, p_enu_m=fol.p_enu_m, v_enu_m_s=fol.v_enu_m_s, q_wxyz=fol.q_wxyz,
                     cmd_q_wxyz=cmd.q_wxyz, cmd_thrust_norm=cmd.thrust_norm, cmd_t_s=t,
-                    t_pose_s=t_last_capture, t_telemetry_s=tel.t_position_s, logic_q=rec.q))
+                    t_pose_s=t_last_capture, t_telemetry_s=tel.t_position_s,
+                    t_attitude_s=tel.t_attitude_s, t_heartbeat_s=tel.t_heartbeat_s,
+                    t_flight_mode_s=tel.t_flight_mode_s, logic_q=rec.q))
                 # hover-ish: the bench measures timing, it does not land
                 link.send_attitude(np.array([1.0, 0, 0, 0]), out.thrust_norm)
                 ticks.append((t, t_last_capture, out.thrust_norm))

@@ -41,7 +41,8 @@ def _inputs(regime: str, n: int, rng: np.random.Generator) -> list[SupervisorInp
         out.append(SupervisorInput(
             t_s=t, p_enu_m=p, v_enu_m_s=v, q_wxyz=q, cmd_q_wxyz=cmd,
             cmd_thrust_norm=0.5 + 0.2 * math.sin(0.02 * i), cmd_t_s=t, t_pose_s=t_pose,
-            t_telemetry_s=t, battery_frac=0.9, armed=(i % 500) != 499))
+            t_telemetry_s=t, t_attitude_s=t, t_heartbeat_s=t, t_flight_mode_s=t,
+            battery_frac=0.9, armed=(i % 500) != 499))
     return out
 
 

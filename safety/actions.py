@@ -28,7 +28,10 @@ class Reason(enum.Enum):
     # time and state
     TIME_INVALID = "supervisor time is not finite or went backwards"
     STATE_INVALID = "follower state (position, velocity or attitude) is not finite"
-    ATTITUDE_FAILURE = "follower tilt beyond the failure angle (flip or crash)"
+    ATTITUDE_FAILURE = ("vehicle-reported tilt beyond the failure angle: land (one stream, "
+                        "possibly spoofed, cannot stop the motors by itself)")
+    ATTITUDE_FAILURE_CONFIRMED = ("tilt beyond the failure angle, corroborated (the follower's "
+                                  "mocap attitude, or a fall in the position stream): kill")
     # geofence: conflict (predicted) vs. violation (actual), as in ICAROUS
     FENCE_PREDICTED = "predicted position (with braking distance) leaves the fence margin"
     FENCE_BREACH = "follower is outside the geofence"
@@ -42,8 +45,12 @@ class Reason(enum.Enum):
     CAMERA_LOST = "camera frames lost"
     MARKER_LOST = "landing marker not seen"
     MARKER_LOST_ABORT = "landing marker not seen for too long"
-    TELEMETRY_LOST = "vehicle telemetry lost"
-    LINK_LOST = "MAVLink link to the vehicle lost"
+    TELEMETRY_LOST = "vehicle position telemetry lost"
+    ATTITUDE_LOST = "vehicle attitude telemetry silent or not finite"
+    HEARTBEAT_LOST = "no heartbeat from the autopilot"
+    FLIGHT_MODE_STALE = "PX4's flight mode not updated: what PX4 is doing is unknown"
+    TELEMETRY_TASK_DEAD = "a vehicle telemetry task ended: part of the telemetry is frozen"
+    LINK_LOST = "MAVLink link to the vehicle lost (MAVSDK's connection state)"
     GROUND_LINK_LOST = "ground link lost"
     GROUND_LINK_LOST_LONG = "ground link lost for too long: land"
     POSE_SUSPECT = "pose stream interfered with (second publisher, copied id or jumps): hold"

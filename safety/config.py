@@ -117,8 +117,8 @@ class WatchdogConfig:
     # ground link lost this long: LAND (GROUND_LINK_LOST_LONG). Longer than a landing takes
     # (10-20 s in the dry run), so a broker blip never aborts one under way.
     ground_link_land_s: float = field(default=30.0, metadata=_b(1.0, 3600.0))
-    # PX4 heartbeats at 1 Hz: three missed ones make the link lost (LINK_LOST), as does a dead
-    # telemetry task of the link (applied by the flight app to its link_ok)
+    # PX4 heartbeats at 1 Hz: three missed ones are HEARTBEAT_LOST; the flight mode (which
+    # MAVSDK updates from each heartbeat) not updated for as long is FLIGHT_MODE_STALE
     heartbeat_lost_s: float = field(default=3.0, metadata=_b(0.5, 60.0))
 
     def __post_init__(self) -> None:
@@ -141,6 +141,13 @@ class AbortConfig:
     clear_hold_s: float = field(default=0.5, metadata=_b(0.0, 60.0))
     attitude_failure_deg: float = field(default=70.0, metadata=_b(10.0, 180.0))
     attitude_failure_s: float = field(default=0.3, metadata=_b(0.0, 10.0))
+    # Corroboration of an attitude failure from the position stream: a tilt beyond the failure
+    # angle cannot hold height (at 70° and hover thrust the vehicle falls at ~6.5 m/s²), so a
+    # real one shows as a descent faster than this within a few tenths of a second; a spoofed
+    # attitude stream on a hovering vehicle does not. Above every commanded descent rate.
+    attitude_failure_fall_m_s: float = field(default=1.0, metadata=_b(0.1, 20.0))
+    # the follower's own mocap attitude corroborates only while younger than this
+    attitude_mocap_max_age_s: float = field(default=0.2, metadata=_b(0.0, 10.0))
     battery_warn_frac: float = field(default=0.3, metadata=_b(0.0, 1.0))
     battery_land_frac: float = field(default=0.15, metadata=_b(0.0, 1.0))
 

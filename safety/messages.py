@@ -33,7 +33,16 @@ class SupervisorInput:
     t_pose_s: float | None = None  # pose measurement used by the estimator (mocap or camera)
     t_camera_s: float | None = None  # last camera frame (checked if camera_required)
     t_marker_s: float | None = None  # last frame with the marker (checked if marker_required)
-    t_telemetry_s: float | None = None  # last vehicle telemetry (the follower state's time)
+    t_telemetry_s: float | None = None  # last vehicle position telemetry
+    # the rest of the vehicle's telemetry, each on its own (None: never received)
+    t_attitude_s: float | None = None  # last finite attitude sample
+    t_heartbeat_s: float | None = None  # last HEARTBEAT from the configured autopilot
+    t_flight_mode_s: float | None = None  # last flight-mode update
+    telemetry_tasks_ok: bool = True  # every telemetry task of the vehicle link still runs
+    # the follower's own attitude from mocap (another system than the vehicle's telemetry),
+    # where there is one: corroborates an attitude failure (None: not available)
+    q_mocap_wxyz: np.ndarray | None = None
+    t_mocap_s: float | None = None
     # links, vehicle, logic
     armed: bool = True
     link_ok: bool = True  # MAVLink heartbeat / connection to the vehicle

@@ -33,8 +33,14 @@ def rules(cfg: SafetyConfig) -> dict[Reason, Rule]:
     return {
         Reason.TIME_INVALID: recoverable(Action.HOLD),
         Reason.STATE_INVALID: latched,
-        Reason.ATTITUDE_FAILURE: Rule(Action.KILL, Clear.NEVER,
+        # A KILL in the air needs evidence that one spoofed stream cannot give alone: the
+        # vehicle's attitude by itself lands (PX4 then flies its own estimate down); with the
+        # follower's mocap attitude agreeing, or the fall the tilt implies in the position
+        # stream, it kills (docs/safety.md, "Attitude failure").
+        Reason.ATTITUDE_FAILURE: Rule(Action.LAND, Clear.ON_DISARM,
                                       activate_after_s=cfg.abort.attitude_failure_s),
+        Reason.ATTITUDE_FAILURE_CONFIRMED: Rule(Action.KILL, Clear.NEVER,
+                                                activate_after_s=cfg.abort.attitude_failure_s),
         Reason.FENCE_PREDICTED: recoverable(Action.HOLD),
         Reason.FENCE_BREACH: latched,
         # Brake before the ground does it: recoverable, since the descent-rate limit keeps a
@@ -49,6 +55,16 @@ def rules(cfg: SafetyConfig) -> dict[Reason, Rule]:
         Reason.MARKER_LOST: recoverable(Action.HOLD),
         Reason.MARKER_LOST_ABORT: latched,
         Reason.TELEMETRY_LOST: latched,
+        # Each vehicle-telemetry check has its own reason: the log and the operator say which.
+        # Without attitude the tilt checks and the controller's yaw are blind; without a
+        # heartbeat the vehicle is gone as far as the app can tell; a dead telemetry task froze
+        # its part of the state: land (PX4 flies down on its own estimate).
+        Reason.ATTITUDE_LOST: latched,
+        Reason.HEARTBEAT_LOST: latched,
+        Reason.TELEMETRY_TASK_DEAD: latched,
+        # Heartbeats come but the mode does not update: the app cannot tell whether PX4 is still
+        # in offboard; stop the approach until it can (nothing is wrong with the flying itself).
+        Reason.FLIGHT_MODE_STALE: recoverable(Action.HOLD),
         Reason.LINK_LOST: latched,
         Reason.GROUND_LINK_LOST: recoverable(Action.WARN),
         # An operator who cannot see or stop the flight for this long: land (PX4 does the same

@@ -137,6 +137,22 @@ class Supervisor:
                                         k_v_per_s=cfg.fallback.hold_k_v_per_s)
         return not geofence.inside_m(cfg.fence, *stop, floor=False) >= cfg.fence.margin_m
 
+    def _tilt_corroborated(self, t: float, inp: SupervisorInput, vz: float) -> bool:
+        """Is the vehicle's reported tilt beyond the failure angle backed by a second source?
+
+        Either the follower's own mocap attitude (fresh) is beyond it too, or the position
+        stream shows the fall such a tilt implies (a descent faster than
+        ``attitude_failure_fall_m_s``). An 80° ATTITUDE_QUATERNION stream sent from another
+        process as system 1 / component 1 killed the motors in the dry run: the attitude
+        stream alone now lands instead."""
+        ab = self.cfg.abort
+        if vz < -ab.attitude_failure_fall_m_s:
+            return True
+        if inp.q_mocap_wxyz is None or self._age(t, inp.t_mocap_s) > ab.attitude_mocap_max_age_s:
+            return False
+        qm, _ = _unit_quat(_floats(inp.q_mocap_wxyz, 4))
+        return qm is not None and attitude.tilt_of(*qm) > self._fail_tilt
+
     def prime(self, t_s: float, q_wxyz: object, thrust_norm: float) -> tuple[np.ndarray, float]:
         """A setpoint sent before the supervisor engages (the hover pre-stream that PX4 needs
         before offboard), through the static limits (tilt, thrust bounds; a garbage one becomes
@@ -217,7 +233,9 @@ class Supervisor:
                 # follower is at rest.
                 conds.add(Reason.FENCE_PREDICTED)
             if attitude.tilt_of(*qf) > self._fail_tilt:
-                conds.add(Reason.ATTITUDE_FAILURE)
+                conds.add(Reason.ATTITUDE_FAILURE)  # LAND: one stream's word
+                if self._tilt_corroborated(t, inp, vz):
+                    conds.add(Reason.ATTITUDE_FAILURE_CONFIRMED)  # KILL: two sources agree
             follower_yaw = attitude.decompose(*qf)[2]
 
         # 3. watchdogs. At q = 2 the touchdown is committed: the last h_a (15 cm) are flown
@@ -240,6 +258,17 @@ class Supervisor:
         age_tel = self._age(t, inp.t_telemetry_s)
         if age_tel > wd.telemetry_lost_s:
             conds.add(Reason.TELEMETRY_LOST)
+        age_att = self._age(t, inp.t_attitude_s)
+        if age_att > wd.telemetry_lost_s:
+            conds.add(Reason.ATTITUDE_LOST)
+        age_hb = self._age(t, inp.t_heartbeat_s)
+        if age_hb > wd.heartbeat_lost_s:
+            conds.add(Reason.HEARTBEAT_LOST)
+        age_mode = self._age(t, inp.t_flight_mode_s)
+        if age_mode > wd.heartbeat_lost_s:
+            conds.add(Reason.FLIGHT_MODE_STALE)
+        if not inp.telemetry_tasks_ok:
+            conds.add(Reason.TELEMETRY_TASK_DEAD)
         if not inp.link_ok:
             conds.add(Reason.LINK_LOST)
         if not inp.ground_link_ok:
@@ -352,7 +381,8 @@ class Supervisor:
 
         measures = {
             "age_pose_s": age_pose, "age_camera_s": age_cam, "age_marker_s": age_marker,
-            "age_telemetry_s": age_tel, "age_command_s": age_cmd,
+            "age_telemetry_s": age_tel, "age_attitude_s": age_att, "age_heartbeat_s": age_hb,
+            "age_flight_mode_s": age_mode, "age_command_s": age_cmd,
             "fence_inside_m": fence.inside_m, "fence_predicted_inside_m":
                 fence.predicted_inside_m,
             "cmd_quat_norm": cnorm, "cmd_thrust_norm": cthrust, "dt_s": dt,

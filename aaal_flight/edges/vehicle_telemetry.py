@@ -43,7 +43,8 @@ class Telemetry:
     armable: bool = False        # SYS_STATUS PREARM_CHECK: PX4 could arm in its current mode
     home_ok: bool = False        # a HOME_POSITION was received
     connected: bool = False
-    t_heartbeat_s: float | None = None
+    t_heartbeat_s: float | None = None  # last HEARTBEAT of the configured autopilot (raw)
+    t_flight_mode_s: float | None = None  # last flight-mode update from MAVSDK's telemetry
     # PX4's last STATUSTEXTs (pre-arm failures, failsafes), newest last
     status_texts: deque = field(default_factory=lambda: deque(maxlen=20))
     # receive times of external-vision messages seen on this link from another component
@@ -142,7 +143,13 @@ class TelemetryStreams:
         async def mode():
             async for m in tel.subscribe_flight_mode():
                 t.flight_mode = m.name
-                t.t_heartbeat_s = self.clock()
+                t.t_flight_mode_s = self.clock()
+
+        async def heartbeat():
+            # raw, for the sender's ids: the autopilot's own heartbeat, not any on the link
+            async for m in self._direct.subscribe_message("HEARTBEAT"):
+                if m.system_id == self.cfg.system_id and m.component_id == self.cfg.component_id:
+                    t.t_heartbeat_s = self.clock()
 
         async def landed():
             async for s in tel.subscribe_landed_state():
@@ -184,7 +191,7 @@ class TelemetryStreams:
             async for c in self.system.is_connected_state():
                 t.connected = bool(c)
 
-        for fn in (pos_vel, attitude, armed, in_air, mode, landed, battery, health,
+        for fn in (pos_vel, attitude, armed, in_air, mode, heartbeat, landed, battery, health,
                    health_detail, status_text, ev_seen, connected):
             self._tasks.append(asyncio.create_task(fn(), name=f"telemetry-{fn.__name__}"))
 

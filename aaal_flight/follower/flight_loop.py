@@ -18,14 +18,13 @@ import numpy as np
 
 from aaal_flight.core.types import ControllerRecord, FollowerState
 from aaal_flight.follower.records import (
-    link_alive,
+    link_status,
     telemetry_sample,
-    telemetry_time,
     tick_row,
 )
 from aaal_flight.log.replay import TICK_INPUT_TOPIC, encode_tick
 from aaal_flight.log.writer import GROUND_TELEMETRY_TOPIC
-from aaal_flight.loop.messages import LinkStatus, TickInput, TickOutput
+from aaal_flight.loop.messages import TickInput, TickOutput
 from mocap.base.frames import tilt_rad
 from safety.actions import Action
 from safety.messages import SupervisorOutput
@@ -59,11 +58,8 @@ class FlightLoop:
         tel = app.link.telemetry
         return TickInput(
             t_s=t, follower=tel.follower_state(t), source=app.source.status(),
-            link=LinkStatus(t_telemetry_s=telemetry_time(tel), armed=tel.armed,
-                            connected=link_alive(tel, app.link.telemetry_tasks_alive(), t,
-                                                 app.cfg.safety.watchdog.heartbeat_lost_s),
-                            ground_link_ok=True if app.ground is None else app.ground.connected,
-                            battery_frac=tel.battery_frac, in_air=tel.in_air),
+            link=link_status(tel, app.link.telemetry_tasks_alive(),
+                             True if app.ground is None else app.ground.connected),
             operator_commands=commands,
             approach_allowed=app._approach_gate is None or app._approach_gate(),
             t_landing_start_s=app._t_landing_start, signal_abort=app._signal_abort)

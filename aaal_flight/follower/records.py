@@ -10,7 +10,7 @@ from typing import Any
 from aaal_flight.core.config import ControllerConfig
 from aaal_flight.edges.vehicle_link import Telemetry
 from aaal_flight.log.writer import flatten
-from aaal_flight.loop.messages import TickInput, TickOutput
+from aaal_flight.loop.messages import LinkStatus, TickInput, TickOutput
 from mocap.base.frames import tilt_rad
 
 
@@ -81,20 +81,14 @@ def telemetry_sample(res: TickOutput, tel: Telemetry, ctl: ControllerConfig,
             "p_enu_m": tel.p_enu_m}
 
 
-def telemetry_time(tel: Telemetry) -> float | None:
-    """The follower state's time for the watchdog: the *older* of its position and attitude
-    samples (None until both came). Before, only the position had a watchdog: a NaN or silent
-    attitude stream kept the last quaternion for ever (NaN and zero quaternions are not taken
-    by the link, so they age like silence)."""
-    if tel.t_position_s is None or tel.t_attitude_s is None:
-        return None
-    return min(tel.t_position_s, tel.t_attitude_s)
-
-
-def link_alive(tel: Telemetry, tasks_alive: bool, t_s: float, heartbeat_lost_s: float) -> bool:
-    """The MAVLink link as the supervisor's ``link_ok``: MAVSDK's connection state, a heartbeat
-    (the flight mode comes with each, ~1 Hz) within ``heartbeat_lost_s``, and every telemetry
-    task of the link still running (a dead one froze its part of the telemetry unnoticed)."""
-    fresh = tel.t_heartbeat_s is not None and t_s - tel.t_heartbeat_s <= heartbeat_lost_s
-    return bool(tel.connected and fresh and tasks_alive)
-
+def link_status(tel: Telemetry, tasks_alive: bool, ground_link_ok: bool) -> LinkStatus:
+    """The vehicle and ground links at the tick, as the supervisor watches them: every stream
+    with its own time (position, attitude, heartbeat, flight mode), MAVSDK's connection state
+    and whether every telemetry task still runs. Each has its own supervisor reason
+    (docs/safety.md); before, the attitude, heartbeat and tasks were folded into
+    ``t_telemetry_s`` and ``connected`` and the log could not say which had failed."""
+    return LinkStatus(t_telemetry_s=tel.t_position_s, armed=tel.armed, connected=tel.connected,
+                      ground_link_ok=ground_link_ok, battery_frac=tel.battery_frac,
+                      in_air=tel.in_air, t_attitude_s=tel.t_attitude_s,
+                      t_heartbeat_s=tel.t_heartbeat_s, t_flight_mode_s=tel.t_flight_mode_s,
+                      telemetry_tasks_ok=tasks_alive)

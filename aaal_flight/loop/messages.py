@@ -48,10 +48,21 @@ class LinkStatus:
 
     t_telemetry_s: float | None  # newest vehicle position telemetry (the follower state's)
     armed: bool = True
-    connected: bool = True  # MAVLink heartbeat / connection to the vehicle
+    connected: bool = True  # MAVSDK's connection state to the vehicle
     ground_link_ok: bool = True
     battery_frac: float = math.nan  # remaining, 0..1; NaN: unknown
     in_air: bool = True  # PX4's landed detector; an operator disarm lands while in the air
+    # the rest of the vehicle telemetry, each watched on its own (None: never received)
+    t_attitude_s: float | None = None  # newest finite attitude sample
+    t_heartbeat_s: float | None = None  # newest HEARTBEAT of the configured autopilot
+    t_flight_mode_s: float | None = None  # newest flight-mode update
+    telemetry_tasks_ok: bool = True  # every telemetry task of the vehicle link still runs
+
+    @classmethod
+    def fresh(cls, t_s: float, **changes: object) -> LinkStatus:
+        """Every vehicle stream taken at ``t_s`` (the simulator's link, tests)."""
+        return dataclasses.replace(cls(t_telemetry_s=t_s, t_attitude_s=t_s, t_heartbeat_s=t_s,
+                                       t_flight_mode_s=t_s), **changes)
 
 
 @dataclass(frozen=True)

@@ -135,6 +135,8 @@ class ClosedLoop:
             # the pose the *estimator* got (a dead pump or refused measurements show here)
             t_pose_s=t - rec.meas_age_s, t_camera_s=inp.source.t_camera_s,
             t_marker_s=inp.source.t_marker_s, t_telemetry_s=link.t_telemetry_s,
+            t_attitude_s=link.t_attitude_s, t_heartbeat_s=link.t_heartbeat_s,
+            t_flight_mode_s=link.t_flight_mode_s, telemetry_tasks_ok=link.telemetry_tasks_ok,
             armed=link.armed, link_ok=link.connected, ground_link_ok=link.ground_link_ok,
             logic_q=rec.q,
             t_landing_start_s=(inp.t_landing_start_s if inp.t_landing_start_s is not None

@@ -121,7 +121,7 @@ def sim_tick_input(follower: FollowerState, delivered: list[TargetMeasurement],
         source=SourceStatus(t_pose_s=t_pose_s,
                             t_camera_s=getattr(sensing, "t_last_frame_s", None),
                             t_marker_s=getattr(sensing, "t_last_detection_s", None)),
-        link=LinkStatus(t_telemetry_s=follower.t_s, battery_frac=1.0))
+        link=LinkStatus.fresh(follower.t_s, battery_frac=1.0))
 
 
 def run_landing(scn: ScenarioConfig, rng: np.random.Generator | None = None,

@@ -17,7 +17,8 @@ def healthy(t: float, **changes: Any) -> SupervisorInput:
     inp = SupervisorInput(
         t_s=t, p_enu_m=np.array([0.0, 0.0, 1.5]), v_enu_m_s=np.zeros(3), q_wxyz=LEVEL.copy(),
         cmd_q_wxyz=LEVEL.copy(), cmd_thrust_norm=0.5, cmd_t_s=t, t_pose_s=t, t_camera_s=t,
-        t_marker_s=t, t_telemetry_s=t, battery_frac=0.9)
+        t_marker_s=t, t_telemetry_s=t, t_attitude_s=t, t_heartbeat_s=t, t_flight_mode_s=t,
+        battery_frac=0.9)
     return dataclasses.replace(inp, **changes)
 
 

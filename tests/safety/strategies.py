@@ -61,7 +61,8 @@ def supervisor_input(draw: st.DrawFn, t_s: float) -> SupervisorInput:
         p_enu_m=draw(VEC3), v_enu_m_s=draw(VEC3), q_wxyz=draw(QUAT),
         cmd_q_wxyz=draw(QUAT), cmd_thrust_norm=draw(THRUST),
         cmd_t_s=taken(), t_pose_s=taken(), t_camera_s=taken(), t_marker_s=taken(),
-        t_telemetry_s=taken(),
+        t_telemetry_s=taken(), t_attitude_s=taken(), t_heartbeat_s=taken(),
+        t_flight_mode_s=taken(), telemetry_tasks_ok=draw(st.booleans()),
         armed=draw(st.booleans()), link_ok=draw(st.booleans()),
         ground_link_ok=draw(st.booleans()), logic_q=draw(LOGIC_Q),
         t_landing_start_s=taken(), estimator_converged=draw(st.booleans()),
@@ -144,7 +145,9 @@ class ByteDecoder:
                 q_wxyz=_unit((1.0, p(-0.2, 0.2), p(-0.2, 0.2), p(-3.0, 3.0))),
                 cmd_q_wxyz=self.quat(), cmd_thrust_norm=self.num(-0.5, 1.5),
                 cmd_t_s=t_s - p(0.0, 0.05), t_pose_s=t_s - p(0.0, 0.05),
-                t_telemetry_s=t_s - p(0.0, 0.05), battery_frac=p(0.5, 1.0),
+                t_telemetry_s=t_s - p(0.0, 0.05), t_attitude_s=t_s - p(0.0, 0.05),
+                t_heartbeat_s=t_s - p(0.0, 1.0), t_flight_mode_s=t_s - p(0.0, 1.0),
+                battery_frac=p(0.5, 1.0),
                 logic_q=self.byte() % 3)
         ops = list(Operator)
         return SupervisorInput(
@@ -152,6 +155,8 @@ class ByteDecoder:
             q_wxyz=self.quat(), cmd_q_wxyz=self.quat(), cmd_thrust_norm=self.num(-0.5, 1.5),
             cmd_t_s=self.taken(t_s), t_pose_s=self.taken(t_s), t_camera_s=self.taken(t_s),
             t_marker_s=self.taken(t_s), t_telemetry_s=self.taken(t_s),
+            t_attitude_s=self.taken(t_s), t_heartbeat_s=self.taken(t_s),
+            t_flight_mode_s=self.taken(t_s), telemetry_tasks_ok=self.flag(0.97),
             armed=self.flag(0.9), link_ok=self.flag(0.95), ground_link_ok=self.flag(0.9),
             logic_q=self.byte() % 3, t_landing_start_s=self.taken(t_s) if self.flag(0.3)
             else None, estimator_converged=self.flag(0.95), battery_frac=self.num(0.0, 1.0),

@@ -240,10 +240,11 @@ def test_that_kill_is_final_with_zero_thrust(sup, clock):
         assert run(sup, clock, 0.5, **changes).action is Action.KILL
 
 
-def test_that_a_flipped_follower_is_killed_after_the_failure_time(sup, clock):
+def test_that_a_flipped_falling_follower_is_killed_after_the_failure_time(sup, clock):
     flipped = np.array([math.cos(0.7), math.sin(0.7), 0.0, 0.0])  # 80°
-    assert run(sup, clock, 0.2, q_wxyz=flipped).action < Action.KILL
-    assert run(sup, clock, 0.2, q_wxyz=flipped).action is Action.KILL
+    falling = np.array([0.0, 0.0, -2.0])  # what 80° of tilt does to the height (corroboration)
+    assert run(sup, clock, 0.2, q_wxyz=flipped, v_enu_m_s=falling).action < Action.KILL
+    assert run(sup, clock, 0.2, q_wxyz=flipped, v_enu_m_s=falling).action is Action.KILL
 
 
 def test_that_a_short_tilt_spike_is_not_killed(sup, clock):

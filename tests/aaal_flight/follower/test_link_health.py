@@ -7,25 +7,19 @@ import asyncio
 import numpy as np
 
 from aaal_flight.edges.vehicle_link import Telemetry, VehicleLink, VehicleLinkConfig
-from aaal_flight.follower.records import link_alive, telemetry_time
+from aaal_flight.follower.records import link_status
 from sim_stub.world import running_stub
 
 
-def test_that_a_silent_attitude_ages_the_telemetry() -> None:
-    # Before, only the position had a watchdog: a silent (or NaN, never taken) attitude stream
-    # kept the last quaternion for ever.
-    tel = Telemetry(t_position_s=10.0, t_attitude_s=7.0)
-    assert telemetry_time(tel) == 7.0
-    assert telemetry_time(Telemetry(t_position_s=10.0)) is None  # never came: lost
-    assert telemetry_time(Telemetry(t_position_s=10.0, t_attitude_s=10.5)) == 10.0
-
-
-def test_that_a_stale_heartbeat_or_a_dead_task_loses_the_link() -> None:
-    tel = Telemetry(connected=True, t_heartbeat_s=10.0)
-    assert link_alive(tel, True, 12.0, 3.0)
-    assert not link_alive(tel, True, 13.5, 3.0)        # heartbeats stopped: mode is stale
-    assert not link_alive(tel, False, 10.5, 3.0)       # a telemetry task died
-    assert not link_alive(Telemetry(connected=True), True, 1.0, 3.0)  # never heard one
+def test_that_each_vehicle_stream_reaches_the_supervisor_with_its_own_time() -> None:
+    # Before, the attitude was folded into the position's age and the heartbeat and the tasks
+    # into ``connected``: the supervisor could not say which had failed.
+    tel = Telemetry(t_position_s=10.0, t_attitude_s=7.0, t_heartbeat_s=9.0,
+                    t_flight_mode_s=8.5, connected=True)
+    ls = link_status(tel, tasks_alive=False, ground_link_ok=True)
+    assert (ls.t_telemetry_s, ls.t_attitude_s, ls.t_heartbeat_s, ls.t_flight_mode_s) == (
+        10.0, 7.0, 9.0, 8.5)
+    assert ls.connected and not ls.telemetry_tasks_ok
 
 
 async def test_that_a_dead_telemetry_task_of_the_link_is_noticed() -> None:

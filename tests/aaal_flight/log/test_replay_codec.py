@@ -32,7 +32,8 @@ def test_that_a_tick_input_survives_the_log_bit_for_bit(tmp_path):
                       np.array([math.sqrt(0.5), 0.0, math.sqrt(0.5), 0.0]))
     inp = TickInput(t_s=1.0 / 3.0, follower=f,
                     source=SourceStatus(t_pose_s=0.1 + 0.2, t_camera_s=None, t_marker_s=None),
-                    link=LinkStatus(t_telemetry_s=0.3, battery_frac=math.nan),
+                    link=LinkStatus(t_telemetry_s=0.3, battery_frac=math.nan, t_attitude_s=0.29,
+                                    t_heartbeat_s=None, telemetry_tasks_ok=False),
                     measurements=(TargetMeasurement(0.29, np.array([math.inf, 1e-300, -0.0])),),
                     operator_commands=("hold",), t_landing_start_s=None)
     sp = Setpoint(inp.t_s, np.array([1.0, 1e-17, 0.0, 0.0]), 0.5 + 1e-16)

@@ -79,7 +79,8 @@ def test_that_the_app_path_and_the_sim_path_give_identical_setpoints(monkeypatch
         f = inp.follower
         tel.p_enu_m, tel.v_enu_m_s, tel.q_wxyz = f.p_enu_m, f.v_enu_m_s, f.q_wxyz
         tel.t_position_s = tel.t_attitude_s = inp.link.t_telemetry_s
-        tel.t_heartbeat_s, tel.battery_frac = inp.t_s, inp.link.battery_frac
+        tel.t_heartbeat_s = tel.t_flight_mode_s = inp.t_s
+        tel.battery_frac = inp.link.battery_frac
         source.now = inp.source
         for c in inp.operator_commands:
             app._operator_queue.put_nowait(c)

@@ -37,7 +37,7 @@ def tick_at(t: float, meas: bool, **kw) -> TickInput:
     f = FollowerState(t, np.array([0.0, 0.0, 1.0]), np.zeros(3), Q_LEVEL)
     m = (TargetMeasurement(t, np.zeros(3)),) if meas else ()
     return TickInput(t_s=t, follower=f, source=SourceStatus(t_pose_s=t if meas else None),
-                     link=LinkStatus(t_telemetry_s=t), measurements=m, **kw)
+                     link=LinkStatus.fresh(t), measurements=m, **kw)
 
 
 def kf_loop() -> ClosedLoop:
@@ -92,7 +92,7 @@ def test_that_a_suspect_mocap_stream_reaches_the_supervisor_and_holds():
     f = FollowerState(t, np.array([0.0, 0.0, 1.0]), np.zeros(3), Q_LEVEL)
     out = loop.step(TickInput(t_s=t + 0.02, follower=f,
                               source=MocapStatus(t_pose_s=t, mocap_suspect="out_of_order"),
-                              link=LinkStatus(t_telemetry_s=t + 0.02),
+                              link=LinkStatus.fresh(t + 0.02),
                               measurements=(TargetMeasurement(t, np.zeros(3)),),
                               t_landing_start_s=0.0))
     assert Reason.POSE_SUSPECT in out.supervisor.triggers and out.action is Action.HOLD
