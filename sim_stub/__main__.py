@@ -38,7 +38,7 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--vehicles", type=int, choices=(1, 2), default=2,
                    help="1: follower only; 2: follower (system 1) and carrier (system 2)")
     r.add_argument("--base-port", type=int, default=14540,
-                   help="UDP port the follower sends to (MAVSDK: udpin://0.0.0.0:PORT); "
+                   help="UDP port the follower sends to (MAVSDK: udpin://127.0.0.1:PORT); "
                         "the carrier uses PORT+1")
     r.add_argument("--host", default="127.0.0.1", help="host the ground side runs on")
     r.add_argument("--physics-hz", type=float, default=200.0)

@@ -2,7 +2,7 @@
 
 Each vehicle is a :class:`MavlinkVehicle` (an asyncio datagram endpoint bound on loopback) that
 sends to the port its ground side listens on, as PX4 SITL does: MAVSDK connects with
-``udpin://0.0.0.0:<gcs_port>`` and answers to the stub's source address. This module decodes
+``udpin://127.0.0.1:<gcs_port>`` and answers to the stub's source address. This module decodes
 what arrives (setpoints, commands, parameters, time sync) and hands it to the simulated PX4
 (:class:`sim_stub.px4_vehicle.Px4Vehicle`); what it streams back is
 :mod:`sim_stub.mavlink_telemetry`; the world that steps the vehicles is :mod:`sim_stub.world`.
@@ -119,7 +119,7 @@ class MavlinkVehicle(Px4Telemetry, asyncio.DatagramProtocol):
 
     @property
     def mavsdk_url(self) -> str:
-        return f"udpin://0.0.0.0:{self.cfg.gcs_port}"
+        return f"udpin://{self.cfg.gcs_host}:{self.cfg.gcs_port}"  # where the stub sends
 
     def connection_made(self, transport: asyncio.BaseTransport) -> None:
         self.transport = transport  # type: ignore[assignment]

@@ -7,7 +7,7 @@ telemetry at its rates. Times are ``time.monotonic()``, the clock the app and MA
 For tests: :func:`running_stub` starts a world on free ports and stops it::
 
     async with running_stub() as world:
-        url = world.vehicles[0].mavsdk_url      # "udpin://0.0.0.0:<port>"
+        url = world.vehicles[0].mavsdk_url      # "udpin://127.0.0.1:<port>"
 """
 
 from __future__ import annotations

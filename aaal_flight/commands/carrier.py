@@ -24,8 +24,8 @@ def register(subparsers) -> None:
                     "(--duration-s) or on the ground link's 'land'. An abort (operator, "
                     "geofence, tracking error, stale telemetry) leaves the carrier in Hold "
                     "(exit 1). Positions are arena ENU metres, the PX4 local frame.")
-    p.add_argument("--connect", default="udpin://0.0.0.0:14541",
-                   help="MAVSDK connection URL (default udpin://0.0.0.0:14541, the carrier's)")
+    p.add_argument("--connect", default="udpin://127.0.0.1:14541",
+                   help="MAVSDK connection URL (default udpin://127.0.0.1:14541, the carrier's)")
     p.add_argument("--system-id", type=int, default=2,
                    help="the carrier's MAVLink system id (its MAV_SYS_ID; default 2, the stub "
                         "world's carrier): the link takes no other autopilot")

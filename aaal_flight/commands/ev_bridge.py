@@ -27,7 +27,7 @@ def register(subparsers) -> None:
                    help="flight configuration (the same file the app flies with)")
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
                    help="override a config key, e.g. "
-                        "--set external_vision.bridge.px4_url=udpin://0.0.0.0:14550")
+                        "--set external_vision.bridge.px4_url=udpin://127.0.0.1:14550")
     p.add_argument("--duration", type=float, default=0.0, help="stop after S seconds (0: never)")
     p.add_argument("--json", action="store_true",
                    help="one JSON status line per second and a final one")

@@ -62,6 +62,12 @@ class EvBridgeConfig:
     # the bridge sets the origin itself (once PX4's local position is valid), so PX4 has a home
     # whether or not the app ever runs
     set_origin: bool = True
+    # a px4_url listening on every interface (udpin://0.0.0.0) is refused unless this is set
+    listen_any_interface: bool = False
+
+    def __post_init__(self) -> None:
+        from aaal_flight.edges.vehicle_config import check_listener
+        check_listener("px4_url", self.px4_url, self.listen_any_interface)
 
 
 @dataclass(frozen=True)

@@ -6,6 +6,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Literal
 
+from aaal_flight.edges.mavlink_gate import parse_peer
 from mocap.base.tomlconf import bounds, positive
 
 
@@ -22,7 +23,14 @@ class PX4Params:
 
 @dataclass(frozen=True)
 class VehicleLinkConfig:
-    url: str = "udpin://0.0.0.0:14540"
+    # MAVSDK connection URL. A listener (udpin/tcpin) names one interface: a wildcard
+    # (0.0.0.0, ::, empty) is refused unless listen_any_interface (docs/safety.md).
+    url: str = "udpin://127.0.0.1:14540"
+    listen_any_interface: bool = False
+    # The autopilot's address, "HOST:PORT" or "HOST": only its datagrams reach MAVSDK (a gate,
+    # edges/mavlink_gate.py; without a port the source of its first HEARTBEAT is pinned).
+    # Empty: no gate, MAVSDK takes whatever reaches its port. Needs a udpin:// url.
+    peer: str = ""
     connect_timeout_s: float = field(default=10.0, metadata=positive())
     health_timeout_s: float = field(default=15.0, metadata=positive())
     command_timeout_s: float = field(default=5.0, metadata=positive())
@@ -43,4 +51,39 @@ class VehicleLinkConfig:
     flight_termination: bool = False
     system_id: int = field(default=1, metadata=bounds(1, 255))
     component_id: int = field(default=1, metadata=bounds(1, 255))
+
+    def __post_init__(self) -> None:
+        check_listener("url", self.url, self.listen_any_interface)
+        scheme, _, port = split_url(self.url)
+        if self.peer:
+            if scheme != "udpin" or port is None:
+                raise ValueError(f"peer {self.peer!r} needs url = 'udpin://ADDRESS:PORT' (the "
+                                 f"gate listens there), got url {self.url!r}")
+            parse_peer(self.peer)
+
+
+# what a listener's host may not be: every interface
+WILDCARDS = ("", "0.0.0.0", "::", "[::]")
+
+
+def check_listener(key: str, url: str, any_interface_allowed: bool) -> None:
+    """Refuse a MAVSDK listener (udpin/tcpin) on every interface, unless allowed: it takes
+    datagrams from any host on any network the machine is on (ValueError naming ``key``)."""
+    scheme, host, _ = split_url(url)
+    if scheme in ("udpin", "tcpin") and host in WILDCARDS and not any_interface_allowed:
+        raise ValueError(
+            f"{key} {url!r} listens on every interface (any host on any network can send to "
+            f"it); expected {scheme}://ADDRESS:PORT with the address of one interface "
+            f"(127.0.0.1 for a link on this machine), or listen_any_interface = true")
+
+
+def split_url(url: str) -> tuple[str, str, int | None]:
+    """``scheme://host:port`` → (scheme, host, port or None); other URLs (serial) → host ''."""
+    scheme, sep, rest = url.partition("://")
+    if not sep:
+        return url, "", None
+    host, colon, port = rest.rpartition(":")
+    if not colon:
+        return scheme, rest, None
+    return scheme, host, int(port) if port.isdigit() else None
 

@@ -33,6 +33,7 @@ from collections.abc import Callable
 import numpy as np
 from mavsdk.asyncio import ComponentType, Configuration, Mavsdk
 
+from aaal_flight.edges.mavlink_gate import PeerGate
 from aaal_flight.edges.mavsdk_io import (
     VehicleLinkError,
     bounded,
@@ -46,7 +47,7 @@ from aaal_flight.edges.vehicle_commands import (
     MAV_RESULT_ACCEPTED,
     VehicleCommands,
 )
-from aaal_flight.edges.vehicle_config import PX4Params, VehicleLinkConfig
+from aaal_flight.edges.vehicle_config import PX4Params, VehicleLinkConfig, split_url
 from aaal_flight.edges.vehicle_telemetry import Telemetry, TelemetryStreams
 
 __all__ = ["ATTITUDE_TARGET_IGNORE_RATES", "MAV_CMD_DO_FLIGHTTERMINATION", "MAV_RESULT_ACCEPTED",
@@ -78,6 +79,7 @@ class VehicleLink(TelemetryStreams, VehicleCommands):
         self._direct = None
         self._target_sys = 1
         self.sent_setpoints = 0
+        self.gate: PeerGate | None = None  # with vehicle.peer; its counters (refused …)
 
     # -- connection -------------------------------------------------------------------------
     async def __aenter__(self) -> VehicleLink:
@@ -93,7 +95,7 @@ class VehicleLink(TelemetryStreams, VehicleCommands):
         cfg = Configuration.create_with_component_type(ComponentType.COMPANION_COMPUTER)
         self._mavsdk = Mavsdk(cfg)
         try:
-            await self._mavsdk.add_any_connection(self.cfg.url)
+            await self._mavsdk.add_any_connection(self._mavsdk_url())
         except Exception as exc:
             await self.close()
             raise VehicleLinkError(f"cannot open vehicle connection {self.cfg.url!r}: {exc}"
@@ -112,6 +114,18 @@ class VehicleLink(TelemetryStreams, VehicleCommands):
         self._direct = MavlinkDirectAsync(system)
         self.telemetry.connected = True
         await self._start_telemetry()
+
+    def _mavsdk_url(self) -> str:
+        """The URL MAVSDK connects with: the configured one, or with ``vehicle.peer`` set the
+        gate's loopback TCP port (the gate listens on the configured UDP address and passes
+        on the peer's datagrams only: MAVSDK cannot filter by sender)."""
+        if not self.cfg.peer:
+            return self.cfg.url
+        _, host, port = split_url(self.cfg.url)
+        assert port is not None  # VehicleLinkConfig checked it
+        self.gate = PeerGate((host, port), self.cfg.peer, self.cfg.system_id,
+                             self.cfg.component_id)
+        return self.gate.start()
 
     async def _expected_autopilot(self):  # -> mavsdk System | None
         """The autopilot with the configured system id (not the first one heard: another
@@ -138,3 +152,5 @@ class VehicleLink(TelemetryStreams, VehicleCommands):
             with contextlib.suppress(Exception):
                 self._mavsdk.destroy()  # synchronous in the native binding
             self._mavsdk = None
+        if self.gate is not None:
+            self.gate.close()  # kept: its counters stay readable

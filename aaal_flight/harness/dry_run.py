@@ -238,7 +238,7 @@ def bridge_overrides(body: str, px4_port: int, app_port: int, zenoh_port: int) -
     """The ev-bridge's config overrides for one stub vehicle: PX4's port, where to forward."""
     ep = f'["tcp/127.0.0.1:{zenoh_port}"]'
     return ["external_vision.enabled=true", f"external_vision.body={body}",
-            f"external_vision.bridge.px4_url=udpin://0.0.0.0:{px4_port}",
+            f"external_vision.bridge.px4_url=udpin://127.0.0.1:{px4_port}",
             f'external_vision.bridge.forward_urls=["udpout://127.0.0.1:{app_port}"]',
             f"mocap.zenoh.connect={ep}"]
 
@@ -255,7 +255,7 @@ def carrier_config(opts: DryRunOptions) -> CarrierConfig:
 
 def flight_config(opts: DryRunOptions, app_port: int, zenoh_port: int) -> FlightConfig:
     ep = f'["tcp/127.0.0.1:{zenoh_port}"]'
-    ov = [f"vehicle.url=udpin://0.0.0.0:{app_port}", f"mocap.zenoh.connect={ep}",
+    ov = [f"vehicle.url=udpin://127.0.0.1:{app_port}", f"mocap.zenoh.connect={ep}",
           f"camera.zenoh.connect={ep}", f"source={opts.source}"]
     if opts.estimator:
         ov.append(f"controller.estimator.kind={opts.estimator}")
@@ -315,7 +315,7 @@ async def dry_run(opts: DryRunOptions, progress: Callable[[str], None] = lambda 
                 or not np.isfinite(app.link.telemetry.p_enu_m[2]):
             await asyncio.sleep(0.05)
         carrier_task = asyncio.create_task(fly_carrier(
-            VehicleLinkConfig(url=f"udpin://0.0.0.0:{carrier_app_port}",
+            VehicleLinkConfig(url=f"udpin://127.0.0.1:{carrier_app_port}",
                               system_id=CARRIER_SYSTEM_ID), traj,
             CarrierFlightConfig(), duration_s=opts.timeout_s, signals=signals,
             on_event=on_carrier_event), name="carrier-flight")

@@ -75,6 +75,13 @@ FAULTS: tuple[FaultSpec, ...] = (
               "no KILL, the landing goes on", ("app:landed",), 60.0,
               avoid=("app:KILL", "app:ATTITUDE_FAILURE", "app:LAND"),
               end_states=("disarmed_on_ground",)),
+    FaultSpec("mavlink_spoof_attitude", "ATTITUDE_QUATERNION at 80° roll sent to the app as "
+              "system 1 / component 1 (the autopilot's own ids) from another socket on the "
+              "machine (400 Hz for 2 s, beside the real 50 Hz stream)",
+              "refused at the peer gate (vehicle.peer), counted: no KILL, the landing goes on "
+              "(without the gate: ATTITUDE_FAILURE → LAND, never KILL: one stream cannot kill)",
+              ("app:landed",), 60.0, avoid=("app:KILL", "app:ATTITUDE_FAILURE_CONFIRMED"),
+              end_states=("disarmed_on_ground",)),
 )
 FAULTS_BY_NAME = {f.name: f for f in FAULTS}
 # The CI subset (tests/aaal_flight/harness/test_matrix_rows.py, ``aaal faults --ci``): one row per

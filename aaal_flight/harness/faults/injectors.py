@@ -142,12 +142,15 @@ class CarrierDrag:
         return m.pack(self._mav, force_mavlink1=False)
 
 
-def spoofed_attitude(roll_deg: float = 80.0) -> list[bytes]:
-    """ATTITUDE_QUATERNION packets at ``roll_deg`` (NED/FRD) from system 1 / component 0 and
-    from system 7 / component 1: what the app must ignore (it takes only the configured ids)."""
+def spoofed_attitude(roll_deg: float = 80.0,
+                     ids: tuple[tuple[int, int], ...] = ((1, 0), (7, 1))) -> list[bytes]:
+    """ATTITUDE_QUATERNION packets at ``roll_deg`` (NED/FRD), one per (system, component) of
+    ``ids``. The default, system 1 / component 0 and system 7 / component 1, is what the app's
+    id filter must ignore; (1, 1), the autopilot's own ids, is what only the peer gate and the
+    two-source KILL rule stop."""
     a = math.radians(roll_deg) / 2
     out = []
-    for sysid, compid in ((1, 0), (7, 1)):
+    for sysid, compid in ids:
         mav = mavlink.MAVLink(None, srcSystem=sysid, srcComponent=compid)
         msg = mav.attitude_quaternion_encode(int(time.monotonic() * 1000) % 2**32,
                                              math.cos(a), math.sin(a), 0.0, 0.0, 0.0, 0.0, 0.0)

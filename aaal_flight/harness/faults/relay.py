@@ -6,6 +6,7 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import math
+import socket
 import time
 from collections import deque
 from collections.abc import Callable
@@ -159,17 +160,31 @@ class MavlinkRelay:
                 v.p_enu_m = (float(m.y), float(m.x), -float(m.z))
             v.t_last_s = now
 
-    async def spoof_to_app(self, packets: list[bytes], rate_hz: float, duration_s: float) -> int:
+    async def spoof_to_app(self, packets: list[bytes], rate_hz: float, duration_s: float,
+                           own_socket: bool = False) -> int:
         """Send ``packets`` to the app at ``rate_hz`` for ``duration_s`` (bounded), each as its
-        own datagram beside the vehicle's stream, as another sender on the link would."""
+        own datagram beside the vehicle's stream, as another sender on the link would: from the
+        relay's socket (the vehicle's address), or with ``own_socket`` from a socket of its
+        own (another process on the machine, which cannot send from the vehicle's port)."""
         n, period = 0, 1.0 / rate_hz
-        for _ in range(int(duration_s * rate_hz)):
-            if self._app_side is None or self._app_side.transport is None:
-                break
-            for pkt in packets:
-                self._app_side.transport.sendto(pkt, (self.host, self.app_port))
-                n += 1
-            await asyncio.sleep(period)
+        sock = None
+        if own_socket:
+            sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+            sock.bind((self.host, 0))
+        try:
+            for _ in range(int(duration_s * rate_hz)):
+                if self._app_side is None or self._app_side.transport is None:
+                    break
+                for pkt in packets:
+                    if sock is not None:
+                        sock.sendto(pkt, (self.host, self.app_port))
+                    else:
+                        self._app_side.transport.sendto(pkt, (self.host, self.app_port))
+                    n += 1
+                await asyncio.sleep(period)
+        finally:
+            if sock is not None:
+                sock.close()
         return n
 
     def send_mode_hold(self) -> None:

@@ -77,7 +77,7 @@ class RowFlight:
         self.relay = MavlinkRelay(stub_port, self.app_port)
         self.carrier_relay: MavlinkRelay | None = None
         self.drag: CarrierDrag | None = None
-        self.spoof_task: asyncio.Task | None = None  # mavlink_foreign_sysid
+        self.spoof_task: asyncio.Task | None = None  # the mavlink spoof rows
         self.carrier_url_port = carrier_port
         if spec.name == "fence_push":
             self.overrides += [f"safety.fence.x_max_m={mopts.fence_x_max_m}"]
@@ -169,6 +169,9 @@ class RowFlight:
         elif name == "mavlink_foreign_sysid":
             self.spoof_task = asyncio.create_task(
                 self.relay.spoof_to_app(spoofed_attitude(80.0), 400.0, 2.0))
+        elif name == "mavlink_spoof_attitude":
+            self.spoof_task = asyncio.create_task(self.relay.spoof_to_app(
+                spoofed_attitude(80.0, ids=((1, 1),)), 400.0, 2.0, own_socket=True))
         self.progress(f"{name} q={self.q}: injected")
 
     async def _read_child(self) -> None:
@@ -189,7 +192,7 @@ class RowFlight:
             self.child_lines.append(d)
             if d.get("phase") == "gate" and self.carrier_task is None:
                 self.carrier_task = asyncio.create_task(fly_carrier(
-                    VehicleLinkConfig(url=f"udpin://0.0.0.0:{self.carrier_url_port}",
+                    VehicleLinkConfig(url=f"udpin://127.0.0.1:{self.carrier_url_port}",
                                       system_id=default_configs(2)[1].system_id),
                     self.traj, self.carrier_cfg, duration_s=self.mopts.row_timeout_s,
                     signals=self.signals,

@@ -189,7 +189,7 @@ def test_that_circle_errors_measure_radius_and_lag():
 
 def test_that_aaal_carrier_refuses_a_bad_trajectory_before_connecting(capsys):
     # nothing listens on this URL: a refusal must come before any connection attempt
-    code = main(["carrier", "--connect", "udpin://0.0.0.0:1", "--radius-m", "1",
+    code = main(["carrier", "--connect", "udpin://127.0.0.1:1", "--radius-m", "1",
                  "--omega-rad-s", "3.0"])
     err = capsys.readouterr().err
     assert code == 2 and "refused before take-off" in err and "ω_max" in err

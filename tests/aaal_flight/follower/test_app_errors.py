@@ -25,7 +25,7 @@ def _fly(config_path, *overrides, timeout=60):
     ("source = = 'mocap'\n", "not valid TOML"),
     ("source = 'radar'\n", "source: 'radar' is not allowed, expected one of 'mocap', 'camera'"),
     ("[controller.logic]\nr_m_m = -0.3\n", "controller.logic.r_m_m: -0.3 is out of range"),
-    ("[vehicle]\nurll = 'udpin://0.0.0.0:1'\n", "vehicle.urll: unknown key"),
+    ("[vehicle]\nurll = 'udpin://127.0.0.1:1'\n", "vehicle.urll: unknown key"),
 ])
 def test_that_a_bad_config_names_file_key_and_expectation(tmp_path, text, expected):
     cfg = tmp_path / "flight.toml"

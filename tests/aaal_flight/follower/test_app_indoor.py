@@ -39,7 +39,7 @@ def _zenoh_port(cfg) -> int:
 async def test_that_a_sigkilled_app_leaves_the_bridge_feeding_and_px4_lands_on_its_position(
         tmp_path):
     app_port = free_udp_port()
-    async with in_process_world(*INDOOR, f"vehicle.url=udpin://0.0.0.0:{app_port}",
+    async with in_process_world(*INDOOR, f"vehicle.url=udpin://127.0.0.1:{app_port}",
                                 gps=False, params=ARENA_EKF2_PARAMS) as (cfg, f):
         bridge = BridgeProcess("configs/dry_run.toml",
                                bridge_overrides("follower", f.cfg.gcs_port, app_port,
@@ -47,7 +47,7 @@ async def test_that_a_sigkilled_app_leaves_the_bridge_feeding_and_px4_lands_on_i
         await bridge.start()
         app = None
         try:
-            sets = [a for o in (*INDOOR, f"vehicle.url=udpin://0.0.0.0:{app_port}",
+            sets = [a for o in (*INDOOR, f"vehicle.url=udpin://127.0.0.1:{app_port}",
                                 f"mocap.zenoh.connect={list(cfg.mocap.zenoh.connect)!r}"
                                 .replace("'", '"'), "vehicle.takeoff_altitude_m=1.2",
                                 f"log.dir={tmp_path}", "log.report=false")

@@ -38,7 +38,7 @@ def _checks(out: str) -> dict[str, dict]:
 @pytest.mark.slow
 async def test_that_preflight_passes_on_an_indoor_px4_fed_by_the_bridge_and_names_failures():
     app_port = free_udp_port()
-    url = f"vehicle.url=udpin://0.0.0.0:{app_port}"
+    url = f"vehicle.url=udpin://127.0.0.1:{app_port}"
     async with in_process_world(*INDOOR, url, gps=False, params=ARENA_EKF2_PARAMS) as (cfg, f):
         zport = int(cfg.mocap.zenoh.connect[0].rsplit(":", 1)[1])
         bridge = BridgeProcess("configs/dry_run.toml",
@@ -78,7 +78,7 @@ async def test_that_preflight_without_the_bridge_fails_the_ev_check(tmp_path):
 
 
 async def test_that_preflight_against_an_unreachable_vehicle_fails_the_link_check():
-    rc, out, _ = await _preflight(f"vehicle.url=udpin://0.0.0.0:{free_udp_port()}",
+    rc, out, _ = await _preflight(f"vehicle.url=udpin://127.0.0.1:{free_udp_port()}",
                                   "vehicle.connect_timeout_s=1")
     checks = _checks(out)
     assert rc == 1 and not checks["link"]["ok"] and "no PX4 autopilot" in checks["link"]["reason"]
@@ -135,7 +135,7 @@ async def test_that_restore_refuses_a_log_without_the_values_before(tmp_path):
 async def _preflight_restore(log: str) -> tuple[int, str, str]:
     p = await asyncio.create_subprocess_exec(
         sys.executable, "-m", "aaal_flight", "preflight", "configs/dry_run.toml", "--set",
-        f"vehicle.url=udpin://0.0.0.0:{free_udp_port()}", "--restore", log,
+        f"vehicle.url=udpin://127.0.0.1:{free_udp_port()}", "--restore", log,
         stdout=asyncio.subprocess.PIPE, stderr=asyncio.subprocess.PIPE)
     out, err = await asyncio.wait_for(p.communicate(), 60)
     return p.returncode, out.decode(), err.decode()
