@@ -4,7 +4,7 @@
  <tabbed_widget name="Main Window" parent="main_window">
   <Tab containers="1" tab_name="aaal flight">
    <Container>
-    <DockSplitter count="4" orientation="-" sizes="0.25;0.25;0.25;0.25">
+    <DockSplitter count="5" orientation="-" sizes="0.2;0.2;0.2;0.2;0.2">
      <DockArea name="tracking error e_p [m]">
       <plot mode="TimeSeries" style="Lines">
        <range bottom="0" left="0" right="1" top="1"/>
@@ -38,6 +38,16 @@
        <curve color="#17becf" name="/mocap/pad/p_enu_m[0]"/>
        <curve color="#d62728" name="/aaal/tick/p_t_y"/>
        <curve color="#e377c2" name="/mocap/pad/p_enu_m[1]"/>
+      </plot>
+     </DockArea>
+     <DockArea name="follower: PX4's position (as the app got it) vs its own mocap">
+      <plot mode="TimeSeries" style="Lines">
+       <range bottom="0" left="0" right="1" top="1"/>
+       <limitY/>
+       <curve color="#1f77b4" name="/aaal/tick/p_f_x"/>
+       <curve color="#17becf" name="/mocap/follower/p_enu_m[0]"/>
+       <curve color="#d62728" name="/aaal/tick/p_f_y"/>
+       <curve color="#e377c2" name="/mocap/follower/p_enu_m[1]"/>
       </plot>
      </DockArea>
     </DockSplitter>
