@@ -79,6 +79,10 @@ class AHCConfig:
     # only the small sampled-data correction (≈1 % at 100 Hz) is allowed on that side.
     theta2_band_below: float = field(default=0.25, metadata=bounds(0.0, 1.0, hi_open=True))
     theta2_band_above: float = field(default=0.03, metadata=bounds(0.0, 0.2))
+    # share of the model's direct term θ̂₂ẽ_v kept in â_d (docs/control.md §10): 1 is the
+    # seed's eq. (32); on the PX4 plant that term is 3p of extra velocity feedback where the
+    # attitude loop has eaten the phase. The observer models the â_d applied, whatever is kept.
+    feedthrough: float = field(default=0.3, metadata=bounds(0.0, 1.0))
     anti_windup: bool = True
 
     def __post_init__(self) -> None:
@@ -191,12 +195,14 @@ class AHC:
         self._aw.advance(dt_s, e_v_m_s, sat_excess_m_s2)
 
     def estimate(self, e_v_m_s: np.ndarray) -> np.ndarray:
-        """â_d = θ̂ᵀζ̂ (m/s², ENU), eq. (32), with ζ̂ = η + b_o ẽ_v."""
+        """â_d = θ̂ᵀζ̂ (m/s², ENU), eq. (32), with ζ̂ = η + b_o ẽ_v; only ``feedthrough`` of the
+        direct term θ̂₂ẽ_v is kept: â_d = θ̂ᵀη + f θ̂₂ẽ_v. The observer's u_model uses this
+        â_d (the one applied), so its model of the loop stays exact."""
         e = self._aw.corrected(e_v_m_s)
         if self._fresh:
             self._start(e)
         th = self.theta_hat
-        a = (th * self.eta).sum(axis=0) + th[-1] * e
+        a = (th * self.eta).sum(axis=0) + self.cfg.feedthrough * th[-1] * e
         self.a_d_hat = a
         return a
 

@@ -27,8 +27,8 @@ from mocap.base.tomlconf import positive
 
 @dataclass(frozen=True)
 class POConfig:
-    l_per_s: float = field(default=8.0, metadata=positive())  # observer gain L = l·I3
-    gamma_per_s2: float = field(default=4.0, metadata=positive())  # adaptation Γ = γ·I3
+    l_per_s: float = field(default=1.0, metadata=positive())  # observer gain L = l·I3
+    gamma_per_s2: float = field(default=3.5, metadata=positive())  # adaptation Γ = γ·I3
     a_max_m_s2: float = field(default=12.0, metadata=positive())  # θ_M: bound of ‖â_d‖
     eps_m_s2: float = field(default=0.5, metadata=positive())  # ε of the projection
 

@@ -23,8 +23,8 @@ class VelocityLayerConfig:
     k_v_per_s: tuple[float, float, float] = field(default=(2.5, 2.5, 3.0),
                                                   metadata=positive())
     sat_m_s2: tuple[float, float, float] = field(default=(8.0, 8.0, 6.0), metadata=positive())
-    lead_s: float = field(default=0.2, metadata=bounds(0.0, 2.0))
-    lead_lag_s: float = field(default=0.05, metadata=bounds(0.005, 1.0))
+    lead_s: float = field(default=0.25, metadata=bounds(0.0, 2.0))
+    lead_lag_s: float = field(default=0.04, metadata=bounds(0.005, 1.0))
 
 
 class VelocityLayer:

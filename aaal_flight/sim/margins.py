@@ -24,8 +24,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from aaal_flight.core.attitude_planner import plan_attitude
-from aaal_flight.core.controller import Controller
 from aaal_flight.core.types import FollowerState, TargetMeasurement
+from aaal_flight.loop.build import make_controller
 from aaal_flight.sim.scenario import ScenarioConfig
 from sim_stub.estimate import StateEstimate
 from sim_stub.quadrotor import Quadrotor, QuadrotorState
@@ -56,7 +56,7 @@ def loop_at(scn: ScenarioConfig, w_rad_s: float, amp_m_s2: float = 0.3) -> compl
     est = StateEstimate(dataclasses.replace(prm.link, ekf_noise_p_m=0.0, ekf_noise_v_m_s=0.0),
                         np.random.default_rng(0))
     est.push(0.0, quad.state.p_enu_m, quad.state.v_enu_m_s, quad.state.q_wxyz)
-    ctl = Controller(cfg)
+    ctl = make_controller(cfg)
     dt = 1.0 / scn.physics_hz
     period = 1.0 / cfg.rate_hz
     w_period = 2.0 * math.pi / w_rad_s
@@ -131,5 +131,5 @@ def margins(freqs: list[float], loop: list[complex]) -> Margins:
 def measure_margins(scn: ScenarioConfig, compensator: str, omega_rad_s: float,
                     freqs: list[float] | None = None) -> Margins:
     op = operating_point(scn, compensator, omega_rad_s)
-    fs = freqs or list(np.geomspace(0.7, 12.0, 14))
+    fs = freqs or list(np.geomspace(0.4, 12.0, 16))
     return margins(fs, [loop_at(op, w) for w in fs])

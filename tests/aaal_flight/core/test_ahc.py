@@ -23,7 +23,7 @@ ZERO3 = np.zeros(3)
 # The algorithm's reference design on the simple loop of compensator_loop (k_v 3, p 2:
 # docs/compensators.md §4); the shipped gains are designed for the PX4 plant (docs/control.md
 # §10) and are checked on it by the closed-loop tests.
-REF = {"observer_pole_rad_s": 2.0}
+REF = {"observer_pole_rad_s": 2.0, "feedthrough": 1.0}  # eq. (32) as printed
 T_END_S = 60.0
 # Convergence criterion: RMS of e_v over the last 10 s ≤ 1 % of the amplitude and ≤ ¼ of the
 # RMS over the first 10 s. Command bound: peak |â_d| ≤ 2.5 (A + |c|).
@@ -271,3 +271,29 @@ def test_that_the_config_loads_from_toml_and_refuses_bad_values():
         with pytest.raises(ConfigError) as exc:
             build(AHCConfig, table, source="f.toml")
         assert exc.value.source == "f.toml" and exc.value.key == key
+
+
+@pytest.mark.parametrize("feedthrough", [0.0, 0.5])
+def test_that_dropping_the_direct_term_keeps_the_internal_model(feedthrough):
+    # â_d = θ̂ᵀη + f θ̂₂ẽ_v (docs/control.md §10): the observer models the â_d applied, so the
+    # loop keeps its poles at 0 and ±jω and the frequency is still learned, on the lagged loop
+    # too, with the shipped p (0.5). The share dropped, (1 − f)·3p, must stay well under k_v:
+    # it is taken from the model's velocity gain (p 1, f 0.25 on this loop diverges at 3 rad/s).
+    omega = np.array([0.5, 1.2, 3.0])
+    comp = AHC(AHCConfig(feedthrough=feedthrough), VELOCITY)
+    dist = disturbance(const=[0.4, -0.3, 0.8], amp=np.maximum(omega ** 2, 0.3), omega=omega,
+                       phase=[0.0, 1.0, 2.0])
+    run = simulate(comp, dist, T_END_S, tau_s=0.1)
+    assert np.all(run.rms(T_END_S - 10.0, T_END_S) <= RMS_LAST_MAX * np.maximum(omega ** 2, 0.3))
+    np.testing.assert_allclose(comp.omega_hat_rad_s, omega, atol=OMEGA_BIAS_PER_S * 0.01)
+
+
+def test_that_the_direct_term_is_the_share_of_theta2_e_v_the_config_keeps():
+    e = np.array([0.1, -0.2, 0.05])
+    full = AHC(AHCConfig(**REF), VELOCITY)
+    half = AHC(AHCConfig(**REF | {"feedthrough": 0.5}), VELOCITY)
+    for comp in (full, half):
+        comp.estimate(ZERO3)  # consume the start-up initialisation (ζ̂ = 0)
+        comp.eta = np.full((3, 3), 0.3)
+    a_full, a_half = full.estimate(e), half.estimate(e)
+    np.testing.assert_allclose(a_full - a_half, 0.5 * full.theta_hat[-1] * e, atol=1e-12)
