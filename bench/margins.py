@@ -4,9 +4,10 @@ Run from the repository root: ``.venv/bin/python bench/margins.py [--json] [--co
 [--omegas 0.6,1.0,2.0,3.0]``. The loop is broken at u_a and measured in closed loop on the
 simulated PX4 plant (aaal_flight/sim/margins.py; docs/control.md §10): a 0.3 m/s² sinusoid is
 added to u_a_x while the follower holds synchronization over a pad at rest, at 16 frequencies
-from 0.4 to 12 rad/s (low enough to see AHC's low-frequency crossover at Ω = 3). SHC's internal model and AHC's (frozen) frequency sit at each operating
-ω. Targets: phase margin ≥ 45°, delay margin ≥ 60 ms on the nominal plant. ``--corners`` also
-measures every corner of the plant envelope (aaal_flight/sim/envelope.py) at ω = 1 rad/s.
+from 0.4 to 12 rad/s (low enough to see AHC's low-frequency crossover at Ω = 3). SHC's
+internal model and AHC's (frozen) frequency sit at each operating ω. Targets: phase margin
+≥ 45°, delay margin ≥ 60 ms on the nominal plant. ``--corners`` also measures every corner
+of the plant envelope (aaal_flight/sim/envelope.py) at ω = 1 rad/s.
 Each point is a few seconds of simulated flight; the whole default run takes about a minute
 per compensator here.
 """

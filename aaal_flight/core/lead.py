@@ -2,9 +2,10 @@
 
 Between u_a (seed eq. 18) and the follower's acceleration sit PX4's attitude and rate loops,
 the motors and the MAVLink and EKF delays: on the PX4 plant that path lags like a ~0.15 s delay
-(docs/control.md §10). The lead gives back phase around the velocity loop's crossover (about
-+19° at 3 rad/s and +40° at 6.5 rad/s, the crossover, for the shipped 0.25 s / 0.04 s) so the loop keeps a 45° phase margin at gains that track
-the carrier; its high-frequency gain is τ_lead/τ_lag. Only x and y are led: the vertical
+(docs/control.md §10). The lead gives back phase around the velocity loop's crossover (+30°
+at 3 rad/s, +44° at 6.5 rad/s, 46° at most at 10 rad/s for the shipped 0.25 s / 0.04 s) so
+the loop keeps a 45° phase margin at gains that track the carrier; its high-frequency gain is
+τ_lead/τ_lag (6.25). Only x and y are led: the vertical
 channel does not pass through the attitude loop. Pure: the step comes in with the input.
 """
 
