@@ -52,6 +52,12 @@ def run(args: argparse.Namespace) -> int:
         print(f"largest setpoint difference (q, thrust): {res.max_setpoint_diff:.3g}"
               + (f"; {res.setpoints_missing} ticks where only one side sent a setpoint"
                  if res.setpoints_missing else ""))
+        if res.redetect_mode:
+            print(f"re-detected {res.redetected} camera measurements ({res.redetect_mode}"
+                  + (f"; {res.redetect_missing} frames not in the log" if res.redetect_missing
+                     else "")
+                  + (f"; {res.redetect_lossy} from JPEG, so not exact: log.camera_format = "
+                     "\"png\" keeps them lossless" if res.redetect_lossy else "") + ")")
         if "figure" in out:
             print(out["figure"])
     return 0

@@ -150,15 +150,23 @@ class ReplayResult:
                 "setpoints_missing": self.setpoints_missing}
 
 
+# What the closed loop (and the re-detection) is built from. The rest of a logged configuration
+# (vehicle link, external vision, ground link, mocap networking, log) never reaches it, and a
+# newer app's checks on those sections (e.g. the wildcard-listener refusal of issue 18) must not
+# refuse to replay a flight logged before them: they take their defaults here.
+LOOP_SECTIONS = ("source", "controller", "safety", "landing", "camera")
+
+
 def build_loop(meta: dict[str, Any], overrides: list[str], source: str):
-    """The flight's ``ClosedLoop`` from its logged configuration, with ``--set`` overrides,
-    and that configuration."""
+    """The flight's ``ClosedLoop`` from its logged configuration (:data:`LOOP_SECTIONS`), with
+    ``--set`` overrides, and that configuration."""
     from aaal_flight.follower.config import FlightConfig
     from aaal_flight.loop.build import make_controller
     from aaal_flight.loop.tick import ClosedLoop
     from mocap.base.tomlconf import apply_overrides, build
     from safety.supervisor import Supervisor
-    cfg = build(FlightConfig, apply_overrides(meta.get("config", {}), overrides), source=source)
+    logged = {k: v for k, v in meta.get("config", {}).items() if k in LOOP_SECTIONS}
+    cfg = build(FlightConfig, apply_overrides(logged, overrides), source=source)
     return ClosedLoop(make_controller(cfg.controller), Supervisor(cfg.safety),
                       touchdown_thrust_frac=cfg.landing.touchdown_thrust_frac), cfg
 

@@ -1,5 +1,6 @@
 """The replay's records carry a tick input and a measurement exactly (NaN, inf, None kept)."""
 
+import json
 import math
 
 import numpy as np
@@ -55,3 +56,24 @@ def test_that_a_tick_input_survives_the_log_bit_for_bit(tmp_path):
     assert tick_msg.json()["setpoint"]["thrust_norm"] == 0.5 + 1e-16
     m, t_now = decode_measurement(meas_msg.json())
     assert t_now == 0.32 and np.array_equal(m.p_enu_m, meas.p_enu_m) and m.v_enu_m_s is None
+
+
+def test_that_a_flight_logged_before_a_newer_link_check_still_replays():
+    # a log's vehicle link and bridge URLs (wildcard listeners, refused at load since issue 18
+    # item 10) never reach the closed loop: the replay builds it from the loop's sections
+    from dataclasses import asdict
+
+    import pytest
+
+    from aaal_flight.follower.config import load_flight_config
+    from aaal_flight.log.replay import build_loop
+    from mocap.base.tomlconf import ConfigError
+    logged = asdict(load_flight_config("configs/dry_run.toml", [
+        "controller.estimator.kind=aise", "landing.touchdown_thrust_frac=0.3"]))
+    logged["vehicle"]["url"] = "udpin://0.0.0.0:14540"  # as a dry run logged it before
+    logged["external_vision"]["bridge"]["px4_url"] = "udpin://0.0.0.0:14550"
+    loop, cfg = build_loop({"config": json.loads(json.dumps(logged))}, [], "meta.json")
+    assert cfg.controller.estimator.kind == "aise" and loop.touchdown_thrust_frac == 0.3
+    # what the loop is built from is still checked
+    with pytest.raises(ConfigError, match="kind"):
+        build_loop({"config": {"controller": {"estimator": {"kind": "nope"}}}}, [], "meta.json")
