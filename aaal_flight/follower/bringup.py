@@ -154,12 +154,17 @@ class Bringup:
         if app.log is None or (isinstance(app.source, MocapSource)
                                and body == self.cfg.mocap.carrier_body):
             return None  # the carrier's samples are logged already; never twice
-        sub = self.ev_sub
-        if sub is None and isinstance(app.source, MocapSource):
-            sub = app.source.subscribe_body(body)
-        if sub is None:
-            return None  # a camera flight without external vision: no mocap here
-        own = OwnPoseLog(sub, body, app.log)
+        try:
+            sub = self.ev_sub
+            if sub is None and isinstance(app.source, MocapSource):
+                sub = app.source.subscribe_body(body)
+            if sub is None:
+                return None  # a camera flight without external vision: no mocap here
+            own = OwnPoseLog(sub, body, app.log)
+        except Exception as exc:  # noqa: BLE001 - only the log loses it: said, flown on
+            app._event("own_pose_log", text=f"the follower's own mocap pose is not logged: "
+                       f"{type(exc).__name__}: {exc}")
+            return None
         app._tasks.append(asyncio.create_task(own.run(), name="own-pose-log"))
         return own
 

@@ -115,3 +115,20 @@ async def test_that_the_followers_samples_never_reach_the_carrier_measurements(t
     assert status.mocap_rejected == 0 and status.mocap_malformed == 0, status
     assert {m.json()["body"] for m in iter_messages(tmp_path / "f", ["/mocap/follower"])} == \
         {"follower"}
+
+
+def test_that_a_follower_pose_log_that_cannot_start_is_told_and_the_flight_goes_on():
+    from types import SimpleNamespace
+
+    from aaal_flight.edges.pose_sources import MocapSource, MocapSourceConfig
+    from aaal_flight.edges.state_history import StateHistory
+    from aaal_flight.follower.bringup import Bringup
+    from aaal_flight.follower.config import FlightConfig
+    events = []
+    app = SimpleNamespace(cfg=FlightConfig(), link=None, log=object(), _tasks=[],
+                          source=MocapSource(MocapSourceConfig(), StateHistory(span_s=1.0)),
+                          _event=lambda kind, **f: events.append((kind, f["text"])))
+    # the source's session is not open: subscribe_body raises; the bring-up says so, no task
+    assert Bringup(app).start_own_pose_log() is None
+    assert app._tasks == [] and events and events[0][0] == "own_pose_log"
+    assert "not logged" in events[0][1]
