@@ -8,16 +8,20 @@ MAVLink + Zenoh against the stub world (``aaal_flight.harness.dry_run``), one af
 benchmark's best camera method (harmonic + AHC with camera-aware acquisition, the settings of
 ``configs/camera_only.toml`` and of Table 2's acquisition rows).
 
-    .venv/bin/python bench/dry_runs.py [--repeat 3] [--camera-table] [--json]
+    .venv/bin/python bench/dry_runs.py [--repeat 3] [--camera-table] [--json] [--log-dir DIR]
 
 ``--json`` prints a list of objects: ``source``, ``compensator``, ``omega_rad_s``, ``runs``,
-``landed``, ``landing_time_s`` (list), ``touchdown_error_m`` (list), ``max_tilt_deg`` (list).
+``landed``, ``landing_time_s`` (list), ``touchdown_error_m`` (list), ``max_tilt_deg`` (list),
+``reasons`` (list), ``stub_dropped_s`` (list: simulated time the stub world skipped because it
+was starved of CPU; a run with more than 0.1 s says little about the app, as ``aaal dry-run``
+warns).
 """
 
 from __future__ import annotations
 
 import argparse
 import asyncio
+import contextlib
 import json
 import sys
 import tempfile
@@ -39,14 +43,17 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--camera-table", action="store_true",
                     help="the camera rows at 1.0/1.5/2.0 rad/s with the best camera method")
     ap.add_argument("--json", action="store_true")
+    ap.add_argument("--log-dir", default=None,
+                    help="keep every run's flight log here (default: a temporary directory)")
     args = ap.parse_args(argv)
     out = []
-    with tempfile.TemporaryDirectory() as logs:
+    with (contextlib.nullcontext(args.log_dir) if args.log_dir
+          else tempfile.TemporaryDirectory()) as logs:
         for source, est, comp, omega, over in (CAMERA_TABLE if args.camera_table else ROWS):
             row = {"source": source, "compensator": comp, "estimator": est,
                    "omega_rad_s": omega, "runs": args.repeat, "landed": 0,
                    "landing_time_s": [], "touchdown_error_m": [], "max_tilt_deg": [],
-                   "reasons": []}
+                   "reasons": [], "stub_dropped_s": []}
             for k in range(args.repeat):
                 res = asyncio.run(dry_run(DryRunOptions(source=source, compensator=comp,
                                                         estimator=est, omega_rad_s=omega,
@@ -58,8 +65,10 @@ def main(argv: list[str] | None = None) -> int:
                 row["touchdown_error_m"].append(f.touchdown_error_m)
                 row["max_tilt_deg"].append(round(f.max_tilt_deg, 1))
                 row["reasons"].append(f.reason)
-                print(f"[{source} {comp} ω={omega}] run {k + 1}: {f.reason}", file=sys.stderr,
-                      flush=True)
+                dropped = round(float(res.stub.get("dropped_s") or 0.0), 2)
+                row["stub_dropped_s"].append(dropped)
+                print(f"[{source} {comp} ω={omega}] run {k + 1}: {f.reason} "
+                      f"(stub skipped {dropped:g} s)", file=sys.stderr, flush=True)
             out.append(row)
             if not args.json:
                 lt = [f"{x:.2f}" for x in row["landing_time_s"] if x is not None]
@@ -67,7 +76,8 @@ def main(argv: list[str] | None = None) -> int:
                 print(f"{source:6s} {est:8s} {comp:4s} ω={omega:3.1f}: "
                       f"landed {row['landed']}/{args.repeat}"
                       f"  landing time {', '.join(lt)} s  touchdown error {', '.join(te)} m  "
-                      f"max tilt {row['max_tilt_deg']} deg", flush=True)
+                      f"max tilt {row['max_tilt_deg']} deg  "
+                      f"stub skipped {row['stub_dropped_s']} s", flush=True)
     if args.json:
         print(json.dumps(out))
     return 0
