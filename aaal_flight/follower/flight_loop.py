@@ -62,7 +62,17 @@ class FlightLoop:
                              True if app.ground is None else app.ground.connected),
             operator_commands=commands,
             approach_allowed=app._approach_gate is None or app._approach_gate(),
-            t_landing_start_s=app._t_landing_start, signal_abort=app._signal_abort)
+            t_landing_start_s=app._t_landing_start, signal_abort=app._signal_abort,
+            own_mocap=self.own_mocap(t))
+
+    def own_mocap(self, t: float) -> tuple[float, np.ndarray] | None:
+        """The follower's own mocap attitude (capture time, q), where the flight has it: what
+        an attitude-failure KILL needs besides the vehicle's telemetry (docs/safety.md)."""
+        own = self.app.own_pose
+        latest = None if own is None else own.sub.latest(own.body, t)
+        if latest is None:
+            return None
+        return latest.msg.t_capture_s, np.asarray(latest.msg.q_wxyz, dtype=float)
 
     async def run(self) -> None:
         app, cfg, result = self.app, self.app.cfg, self.app.result

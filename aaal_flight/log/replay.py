@@ -87,6 +87,8 @@ def encode_tick(inp: TickInput, res: TickOutput) -> dict[str, Any]:
         "operator_commands": list(inp.operator_commands),
         "approach_allowed": bool(inp.approach_allowed),
         "t_landing_start_s": _f(inp.t_landing_start_s), "signal_abort": bool(inp.signal_abort),
+        "own_mocap": None if inp.own_mocap is None else {"t_s": _f(inp.own_mocap[0]),
+                                                         "q_wxyz": _vec(inp.own_mocap[1])},
         "setpoint": None if sp is None else {"t_s": _f(sp.t_s), "q_wxyz": _vec(sp.q_wxyz),
                                              "thrust_norm": _f(sp.thrust_norm)},
         "action": res.action.name,
@@ -113,7 +115,9 @@ def decode_tick(d: dict[str, Any]) -> TickInput:
         measurements=tuple(decode_measurement(m)[0] for m in d["measurements"]),
         operator_commands=tuple(d["operator_commands"]),
         approach_allowed=d["approach_allowed"], t_landing_start_s=_uf(d["t_landing_start_s"]),
-        signal_abort=d["signal_abort"])
+        signal_abort=d["signal_abort"],
+        own_mocap=None if d.get("own_mocap") is None else (float(d["own_mocap"]["t_s"]),
+                                                           _uvec(d["own_mocap"]["q_wxyz"])))
 
 
 def _setpoint_vec(sp: dict[str, Any] | None) -> np.ndarray:

@@ -81,6 +81,9 @@ class TickInput:
     # when the landing sequence began (the app: offboard); None: the tick decides (below)
     t_landing_start_s: float | None = None
     signal_abort: bool = False  # SIGINT/SIGTERM seen, or the flight ran out of time
+    # the follower's own mocap attitude (capture time, q body FLU → world ENU), where the flight
+    # has one: the second source an attitude-failure KILL needs (docs/safety.md)
+    own_mocap: tuple[float, np.ndarray] | None = None
 
 
 @dataclass(frozen=True)

@@ -143,6 +143,8 @@ class ClosedLoop:
                                else self._t_engaged),
             estimator_converged=converged, battery_frac=link.battery_frac,
             pose_suspect=inp.source.suspect(), operator=op,
+            t_mocap_s=None if inp.own_mocap is None else inp.own_mocap[0],
+            q_mocap_wxyz=None if inp.own_mocap is None else inp.own_mocap[1],
             pad_p_enu_m=rec.target.p_enu_m, pad_v_enu_m_s=rec.target.v_enu_m_s,
             touchdown_blocked=blocked if ctl.touchdown_deferred else None,
             signal_abort=inp.signal_abort))

@@ -36,7 +36,8 @@ def test_that_a_tick_input_survives_the_log_bit_for_bit(tmp_path):
                     link=LinkStatus(t_telemetry_s=0.3, battery_frac=math.nan, t_attitude_s=0.29,
                                     t_heartbeat_s=None, telemetry_tasks_ok=False),
                     measurements=(TargetMeasurement(0.29, np.array([math.inf, 1e-300, -0.0])),),
-                    operator_commands=("hold",), t_landing_start_s=None)
+                    operator_commands=("hold",), t_landing_start_s=None,
+                    own_mocap=(0.3 - 1e-9, np.array([0.5, 0.5, 0.5, 0.5])))
     sp = Setpoint(inp.t_s, np.array([1.0, 1e-17, 0.0, 0.0]), 0.5 + 1e-16)
     meas = TargetMeasurement(0.31, rng.normal(size=3), None)
     with FlightLog(tmp_path / "f") as log:
@@ -53,6 +54,10 @@ def test_that_a_tick_input_survives_the_log_bit_for_bit(tmp_path):
     m0 = back.measurements[0].p_enu_m
     assert m0[0] == math.inf and m0[1] == 1e-300 and math.copysign(1, m0[2]) == -1
     assert back.operator_commands == ("hold",)
+    # the vehicle streams each with its own time, and the follower's own mocap attitude
+    lk = back.link
+    assert (lk.t_attitude_s, lk.t_heartbeat_s, lk.telemetry_tasks_ok) == (0.29, None, False)
+    assert back.own_mocap[0] == 0.3 - 1e-9 and np.array_equal(back.own_mocap[1], [0.5] * 4)
     assert tick_msg.json()["setpoint"]["thrust_norm"] == 0.5 + 1e-16
     m, t_now = decode_measurement(meas_msg.json())
     assert t_now == 0.32 and np.array_equal(m.p_enu_m, meas.p_enu_m) and m.v_enu_m_s is None

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from aaal_flight.core.config import ControllerConfig
@@ -130,3 +132,26 @@ def test_that_the_blind_touchdown_starts_only_close_over_the_pad_and_slow():
     assert Reason.TOUCHDOWN_BLOCKED in last.supervisor.triggers
     # deferred, the logic stops descending: the vertical part of γ_q is zero
     assert last.record.gamma_q[2] == 0.0
+
+
+def test_that_a_kill_for_attitude_failure_needs_the_followers_own_mocap_to_agree():
+    # Before, the vehicle's attitude telemetry alone killed the motors: an 80° stream sent as
+    # system 1 / component 1 from another process did it in the dry run.
+    flipped = np.array([math.cos(0.7), math.sin(0.7), 0.0, 0.0])  # 80° of roll
+
+    def fly(own_q: np.ndarray) -> Action:
+        loop, t, out = kf_loop(), 0.0, None
+        for _ in range(60):
+            t += 0.02
+            loop.step(tick_at(t, meas=True, t_landing_start_s=0.0))
+        for _ in range(30):  # 0.6 s > attitude_failure_s; hovering: no fall to corroborate
+            t += 0.02
+            f = FollowerState(t, np.array([0.0, 0.0, 1.0]), np.zeros(3), flipped)
+            out = loop.step(TickInput(t_s=t, follower=f, source=SourceStatus(t_pose_s=t),
+                                      link=LinkStatus.fresh(t),
+                                      measurements=(TargetMeasurement(t, np.zeros(3)),),
+                                      t_landing_start_s=0.0, own_mocap=(t, own_q)))
+        return out.action
+
+    assert fly(Q_LEVEL) is Action.LAND  # the mocap sees a level follower: a spoof, land
+    assert fly(flipped) is Action.KILL  # two independent sources agree: kill
