@@ -357,3 +357,27 @@ def test_that_the_prestream_goes_through_the_static_limits(clock):
     assert tilt_deg(q) <= lim.tilt_max_deg + 1e-6 and thrust == lim.thrust_max_norm
     q, thrust = sup.prime(clock.tick(), [float("nan")] * 4, 0.5)
     assert np.allclose(q, LEVEL) and thrust == lim.hover_thrust_norm
+
+
+def test_that_an_unconverged_estimator_holds_and_says_so(sup, clock):
+    out = run(sup, clock, 0.2, estimator_converged=False)
+    assert out.action is Action.HOLD and Reason.ESTIMATOR_NOT_CONVERGED in out.triggers
+
+
+@pytest.mark.parametrize("follower_q, yaw", [
+    (quat_from_yaw(0.7), 0.7),  # the follower's heading
+    (np.array([np.nan, 0.0, 0.0, 0.0]), 0.0),  # unknown heading: north-east frame's 0
+])
+def test_that_a_hold_from_the_first_tick_keeps_the_follower_s_heading(follower_q, yaw):
+    # No previous setpoint to keep the yaw of: the brake flies at the follower's yaw.
+    sup = Supervisor(SafetyConfig())
+    out = sup.step(healthy(10.0, q_wxyz=follower_q, cmd_thrust_norm=math.nan))
+    assert out.source in ("hold", "land")
+    assert 2 * math.atan2(out.q_wxyz[3], out.q_wxyz[0]) == pytest.approx(yaw, abs=1e-9)
+
+
+def test_that_a_hold_keeps_the_yaw_of_the_last_setpoint(sup, clock):
+    run(sup, clock, 0.2, cmd_q_wxyz=quat_from_yaw(0.5))
+    out = run(sup, clock, 0.02, q_wxyz=quat_from_yaw(-0.4), cmd_thrust_norm=math.nan)
+    assert out.source == "hold"
+    assert 2 * math.atan2(out.q_wxyz[3], out.q_wxyz[0]) == pytest.approx(0.5, abs=1e-9)
