@@ -106,3 +106,24 @@ def test_that_passthrough_uses_the_measured_velocity_and_extrapolates():
     np.testing.assert_allclose(e.v_enu_m_s, [0.5, -1.0, 0.0])
     np.testing.assert_array_equal(e.a_enu_m_s2, np.zeros(3))
     assert math.isclose(e.t_s, 2.2)
+
+
+def test_that_passthrough_holds_a_position_without_velocity_and_drops_older_samples():
+    est = Passthrough()
+    assert est.estimate(1.0) is None and not est.converged
+    v = np.array([0.5, 0.0, 0.0])
+    est.update(TargetMeasurement(t_meas_s=2.0, p_enu_m=np.array([1.0, 2.0, 3.0]), v_enu_m_s=v))
+    v[0] = 9.0  # the caller reuses its buffer: the estimator kept its own copy
+    e = est.estimate(3.0)
+    np.testing.assert_allclose(e.v_enu_m_s, [0.5, 0.0, 0.0])
+    e.v_enu_m_s[1] = 7.0  # nor does a caller's change to an estimate reach the next one
+    np.testing.assert_allclose(est.estimate(3.0).v_enu_m_s, [0.5, 0.0, 0.0])
+    for t in (1.5, 1.9):  # older: dropped, each counted
+        est.update(TargetMeasurement(t_meas_s=t, p_enu_m=np.zeros(3)))
+    assert est.dropped_out_of_order == 2
+    np.testing.assert_allclose(est.estimate(3.0).p_enu_m, [1.5, 2.0, 3.0])
+    est.update(TargetMeasurement(t_meas_s=2.0, p_enu_m=np.array([4.0, 5.0, 6.0])))  # same t
+    assert est.dropped_out_of_order == 2 and est.converged
+    e = est.estimate(2.5)  # no velocity measured: held in place
+    np.testing.assert_array_equal(e.p_enu_m, [4.0, 5.0, 6.0])
+    np.testing.assert_array_equal(e.v_enu_m_s, np.zeros(3))
