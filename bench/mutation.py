@@ -67,6 +67,30 @@ TARGETS = (
     )),
 )
 
+# Per module, the unit tests that state its contract (fast: mutmut runs them once for its
+# statistics and then, per mutant, those that executed the mutated code). A module not named
+# here is run against its package's whole selection.
+_C, _E, _S = "tests/aaal_flight/core/", "tests/aaal_flight/estimation/", "tests/safety/"
+MODULE_TESTS = {
+    "aaal_flight/core/anti_windup.py": (f"{_C}test_anti_windup.py", f"{_C}test_shc.py",
+                                        f"{_C}test_ahc.py"),
+    "aaal_flight/core/shc.py": (f"{_C}test_shc.py",),
+    "aaal_flight/core/ahc.py": (f"{_C}test_ahc.py",),
+    "aaal_flight/core/po.py": (f"{_C}test_po_properties.py", f"{_C}test_projection_po.py"),
+    "aaal_flight/core/projection.py": (f"{_C}test_projection_po.py",
+                                       f"{_C}test_po_properties.py"),
+    "aaal_flight/core/hybrid_logic.py": (f"{_C}test_hybrid_logic.py",),
+    "aaal_flight/core/position_layer.py": (f"{_C}test_position_layer.py",),
+    "aaal_flight/core/visibility.py": (f"{_C}test_visibility.py",),
+    "aaal_flight/estimation/aise.py": (f"{_E}test_aise.py", f"{_E}test_aise_reference.py",
+                                       f"{_E}test_common.py"),
+    "aaal_flight/estimation/kf.py": (f"{_E}test_kf.py", f"{_E}test_common.py"),
+    "aaal_flight/estimation/motion_kf.py": (f"{_E}test_motion_kf.py", f"{_E}test_common.py"),
+    "aaal_flight/estimation/passthrough.py": (f"{_E}test_common.py",),
+    "safety/fallback.py": (f"{_S}test_fallback.py", f"{_S}test_supervisor.py",
+                           f"{_S}test_fence_brake_model.py"),
+}
+
 # mutmut's verdicts, as counted here
 KILLED = {"killed", "timeout", "caught by type check", "segfault"}
 SURVIVED = {"survived", "no tests"}
@@ -89,9 +113,11 @@ def _prepare(work: Path, target: Target, modules: list[str]) -> None:
         else:
             shutil.copy2(src, work / name)
     top = target.package.split("/")[0]
-    selection = list(target.tests)
+    tests = MODULE_TESTS.get(modules[0], target.tests) if len(modules) == 1 else target.tests
+    selection = list(tests)
     for node in target.deselect:
-        selection += ["--deselect", node]
+        if any(node.startswith(t) for t in tests):  # only those inside the selection
+            selection += ["--deselect", node]
     only = modules or [f"{target.package}/*.py"]
     with open(work / "pyproject.toml", "a", encoding="utf-8") as f:
         f.write("\n[tool.mutmut]\n"
@@ -198,7 +224,9 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0],
                                  formatter_class=argparse.RawDescriptionHelpFormatter,
                                  epilog="Packages and their tests:\n" + "\n".join(
-                                     f"  {t.package}: {' '.join(t.tests)}" for t in TARGETS))
+                                     f"  {t.package}: {' '.join(t.tests)}" for t in TARGETS)
+                                 + "\nModules with their own tests:\n" + "\n".join(
+                                     f"  {m}: {' '.join(t)}" for m, t in MODULE_TESTS.items()))
     ap.add_argument("--package", action="append", choices=[t.package for t in TARGETS],
                     help="mutate only this package (repeatable; default all three)")
     ap.add_argument("--module", action="append", default=[], metavar="PATH",
