@@ -115,6 +115,14 @@ class VehicleLink(TelemetryStreams, VehicleCommands):
         self.telemetry.connected = True
         await self._start_telemetry()
 
+    def counters(self) -> dict[str, int]:
+        """What the link refused (and the gate passed on), for the flight's summary."""
+        out = {"telemetry_foreign": self.telemetry_foreign,
+               "telemetry_malformed": self.telemetry_malformed}
+        if self.gate is not None:
+            out.update(peer_accepted=self.gate.accepted, peer_refused=self.gate.refused)
+        return out
+
     def _mavsdk_url(self) -> str:
         """The URL MAVSDK connects with: the configured one, or with ``vehicle.peer`` set the
         gate's loopback TCP port (the gate listens on the configured UDP address and passes

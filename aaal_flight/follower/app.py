@@ -414,6 +414,7 @@ class FlightApp:
         self.result.supervisor_actions = dict(self.flight_loop.action_counts)
         with contextlib.suppress(Exception):
             self.result.source_counters = self.source.status().counters()
+        self.result.link_counters = self.link.counters()
         if self.own_pose is not None:
             self.own_pose.drain()
             self.result.follower_mocap = self.own_pose.counters()

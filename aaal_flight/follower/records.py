@@ -36,6 +36,9 @@ class FlightResult:
     # the follower's own mocap pose, logged beside the flight (aaal_flight/log/own_pose.py):
     # samples logged and what the ingest checks refused; empty when there was none to read
     follower_mocap: dict[str, int] = field(default_factory=dict)
+    # what the vehicle link refused: raw telemetry from other ids or that did not parse, and
+    # datagrams from other senders at the peer gate (vehicle.peer)
+    link_counters: dict[str, int] = field(default_factory=dict)
 
     def as_dict(self) -> dict[str, Any]:
         return asdict(self)

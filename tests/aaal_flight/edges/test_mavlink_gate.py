@@ -100,6 +100,7 @@ async def test_that_a_spoof_with_the_autopilots_ids_from_another_socket_is_refus
     assert sent >= 20
     assert max(tilts) < 10.0, "a spoofed attitude reached the app through the gate"
     assert link.gate is not None and link.gate.refused >= sent and link.gate.accepted > 0
+    assert link.counters()["peer_refused"] == link.gate.refused  # in the flight summary
 
 
 async def test_that_without_a_peer_mavsdk_takes_the_spoof():
