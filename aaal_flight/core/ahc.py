@@ -79,9 +79,10 @@ class AHCConfig:
     # only the small sampled-data correction (≈1 % at 100 Hz) is allowed on that side.
     theta2_band_below: float = field(default=0.25, metadata=bounds(0.0, 1.0, hi_open=True))
     theta2_band_above: float = field(default=0.03, metadata=bounds(0.0, 0.2))
-    # share of the model's direct term θ̂₂ẽ_v kept in â_d (docs/control.md §10): 1 is the
-    # seed's eq. (32); on the PX4 plant that term is 3p of extra velocity feedback where the
-    # attitude loop has eaten the phase. The observer models the â_d applied, whatever is kept.
+    # share of the model's direct term θ̂₂ẽ_v kept in â_d on x and y (docs/control.md §10):
+    # 1 is the seed's eq. (32); on the PX4 plant that term is 3p of extra velocity feedback
+    # where the attitude loop has eaten the phase. The vertical channel does not pass through
+    # the attitude loop and keeps it whole. The observer models the â_d applied.
     feedthrough: float = field(default=0.3, metadata=bounds(0.0, 1.0))
     anti_windup: bool = True
 
@@ -135,6 +136,7 @@ class AHC:
         self._theta_init = np.clip(th_init, self._theta_lo[:, 0], self._theta_hi[:, 0])
         self._eps2 = np.array([[cfg.zeta_floor_m * p ** i] for i in range(N_O)]) ** 2
         self._a_o_inv = np.linalg.inv(self._a_o)
+        self._feed = np.array([cfg.feedthrough, cfg.feedthrough, 1.0])
         self._k_v = velocity.k_v_per_s
         self._sat_v = velocity.sat_m_s2
         self._dt = -1.0
@@ -195,14 +197,14 @@ class AHC:
         self._aw.advance(dt_s, e_v_m_s, sat_excess_m_s2)
 
     def estimate(self, e_v_m_s: np.ndarray) -> np.ndarray:
-        """â_d = θ̂ᵀζ̂ (m/s², ENU), eq. (32), with ζ̂ = η + b_o ẽ_v; only ``feedthrough`` of the
-        direct term θ̂₂ẽ_v is kept: â_d = θ̂ᵀη + f θ̂₂ẽ_v. The observer's u_model uses this
-        â_d (the one applied), so its model of the loop stays exact."""
+        """â_d = θ̂ᵀζ̂ (m/s², ENU), eq. (32), with ζ̂ = η + b_o ẽ_v; of the direct term θ̂₂ẽ_v
+        only the share ``feedthrough`` f is kept on x and y: â_d = θ̂ᵀη + f θ̂₂ẽ_v (f = 1 on
+        z). The observer's u_model uses this â_d (the one applied): its model stays exact."""
         e = self._aw.corrected(e_v_m_s)
         if self._fresh:
             self._start(e)
         th = self.theta_hat
-        a = (th * self.eta).sum(axis=0) + self.cfg.feedthrough * th[-1] * e
+        a = (th * self.eta).sum(axis=0) + self._feed * th[-1] * e
         self.a_d_hat = a
         return a
 

@@ -27,8 +27,14 @@ from mocap.base.tomlconf import positive
 
 @dataclass(frozen=True)
 class POConfig:
-    l_per_s: float = field(default=1.0, metadata=positive())  # observer gain L = l·I3
-    gamma_per_s2: float = field(default=3.5, metadata=positive())  # adaptation Γ = γ·I3
+    # L = diag(l, l, l_z), Γ = diag(γ, γ, γ_z): the horizontal gains are designed for the
+    # velocity loop's margins through PX4's attitude loop (docs/control.md §10); the vertical
+    # channel does not pass through it and keeps the first design, whose integral action
+    # learns a 25 % thrust deficit fast enough for a gentle touchdown.
+    l_per_s: float = field(default=1.0, metadata=positive())  # observer gain, x and y
+    gamma_per_s2: float = field(default=3.5, metadata=positive())  # adaptation gain, x and y
+    l_z_per_s: float = field(default=8.0, metadata=positive())
+    gamma_z_per_s2: float = field(default=4.0, metadata=positive())
     a_max_m_s2: float = field(default=12.0, metadata=positive())  # θ_M: bound of ‖â_d‖
     eps_m_s2: float = field(default=0.5, metadata=positive())  # ε of the projection
 
@@ -40,6 +46,8 @@ class ProjectionObserver:
         self.cfg = cfg
         self.velocity = velocity
         self._gamma_v = velocity.gamma_v
+        self.l_per_s = np.array([cfg.l_per_s, cfg.l_per_s, cfg.l_z_per_s])
+        self.gamma_per_s2 = np.array([cfg.gamma_per_s2, cfg.gamma_per_s2, cfg.gamma_z_per_s2])
         self.reset()
 
     def reset(self) -> None:
@@ -51,9 +59,9 @@ class ProjectionObserver:
             return
         c = self.cfg
         e_v_hat = self.e_v_hat
-        y = c.gamma_per_s2 * (2.0 * e_v_m_s - e_v_hat)
+        y = self.gamma_per_s2 * (2.0 * e_v_m_s - e_v_hat)
         self.e_v_hat = e_v_hat + dt_s * (-self._gamma_v(e_v_m_s) + sat_excess_m_s2
-                                         + c.l_per_s * (e_v_m_s - e_v_hat))
+                                         + self.l_per_s * (e_v_m_s - e_v_hat))
         self.a_d_hat = projected_step(self.a_d_hat, y, dt_s, c.a_max_m_s2, c.eps_m_s2)
 
     def estimate(self, e_v_m_s: np.ndarray) -> np.ndarray:

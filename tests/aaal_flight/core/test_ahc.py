@@ -296,4 +296,6 @@ def test_that_the_direct_term_is_the_share_of_theta2_e_v_the_config_keeps():
         comp.estimate(ZERO3)  # consume the start-up initialisation (ζ̂ = 0)
         comp.eta = np.full((3, 3), 0.3)
     a_full, a_half = full.estimate(e), half.estimate(e)
-    np.testing.assert_allclose(a_full - a_half, 0.5 * full.theta_hat[-1] * e, atol=1e-12)
+    # on x and y; the vertical channel keeps the whole term
+    np.testing.assert_allclose(a_full - a_half, 0.5 * full.theta_hat[-1] * e * [1, 1, 0],
+                               atol=1e-12)

@@ -57,8 +57,8 @@ def _lyapunov_run(a_d, e0, a0, u_lim, n_steps):
         e_hat_dot = (comp.e_v_hat - e_hat) / DT
         a_hat_dot = (comp.a_d_hat - a_hat) / DT
         e_t, a_t = e - e_hat, a_d - a_hat
-        v_dot = e @ e_dot + e_t @ (e_dot - e_hat_dot) - a_t @ a_hat_dot / c.gamma_per_s2
-        bound = -e @ gamma_v(e) - c.l_per_s * (e_t @ e_t) + e @ excess
+        v_dot = e @ e_dot + e_t @ (e_dot - e_hat_dot) - a_t @ (a_hat_dot / comp.gamma_per_s2)
+        bound = -e @ gamma_v(e) - e_t @ (comp.l_per_s * e_t) + e @ excess
         scale = 1.0 + abs(bound) + abs(v_dot)
         worst_above = max(worst_above, (v_dot - bound) / scale)
         projected = a_hat @ a_hat > c.a_max_m_s2 ** 2
@@ -92,7 +92,9 @@ def test_that_the_lyapunov_function_of_the_po_law_never_rises(seed):
 def test_that_a_disturbance_beyond_theta_m_leaves_the_estimate_on_the_bound():
     # ‖a_d‖ = 15 > θ_M = 12: (19) keeps ‖â_d‖ ≤ θ_M + ε at every step and the loop settles
     # with â_d on that sphere in the direction of a_d, e_v = (a_d − â_d)/k_v (bounded, UUB).
-    cfg = POConfig()
+    # In a_d's direction for Γ = γI, as in the seed; the shipped Γ is diag(γ, γ, γ_z) and
+    # settles elsewhere on the sphere.
+    cfg = POConfig(l_z_per_s=POConfig.l_per_s, gamma_z_per_s2=POConfig.gamma_per_s2)
     bound = cfg.a_max_m_s2 + cfg.eps_m_s2
     direction = np.array([2.0, -1.0, 0.5]) / np.linalg.norm([2.0, -1.0, 0.5])
     a_d = 15.0 * direction
@@ -111,4 +113,4 @@ def test_that_a_disturbance_beyond_theta_m_leaves_the_estimate_on_the_bound():
     np.testing.assert_allclose(a_hat, bound * direction, atol=1e-3)
     np.testing.assert_allclose(e, (a_d - a_hat) / K_V, atol=1e-3)
     # the observer tracks e_v with the offset its own law (16) gives: L(e_v − ê_v) = γ_v(e_v)
-    np.testing.assert_allclose(e - comp.e_v_hat, gamma_v(e) / cfg.l_per_s, atol=1e-3)
+    np.testing.assert_allclose(e - comp.e_v_hat, gamma_v(e) / comp.l_per_s, atol=1e-3)
