@@ -176,7 +176,9 @@ class FloorConfig:
     pad when over it, else the floor."""
 
     floor_z_m: float = field(default=0.0, metadata=_b(-1e3, 1e3))  # arena floor, world ENU z
-    pad_radius_m: float = field(default=0.3, metadata=_pos(10.0))  # the pad's landing disc
+    # the carrier's top around the pad's estimate: a follower within it comes down on the
+    # carrier (the stub's top_radius_m; touching it outside the pad is a crash there too)
+    carrier_radius_m: float = field(default=0.6, metadata=_pos(10.0))
     # closing speed at contact that is safe (the stub's crash is at 1.5 m/s; PX4's own
     # MPC_LAND_SPEED is 0.7 m/s)
     contact_speed_max_m_s: float = field(default=1.0, metadata=_pos(5.0))

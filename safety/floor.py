@@ -2,10 +2,10 @@
 height and the check before the blind touchdown (q = 2, seed eq. 12).
 
 Pure: every function takes the follower's state (world ENU) and the pad's estimate and
-returns numbers or a reason; no clock, no I/O. The *surface* under the follower is the pad
-when the follower is within ``pad_radius_m`` of the pad's estimate horizontally and above it,
-else the arena floor (``floor_z_m``). Height and closing speed are taken against it (closing
-> 0: the gap shrinks); the pad moves, the floor does not.
+returns numbers or a reason; no clock, no I/O. The *surface* under the follower is the pad's
+height when the follower is within ``carrier_radius_m`` (the carrier's top) of the pad's
+estimate horizontally and above it, else the arena floor (``floor_z_m``). Height and closing
+speed are taken against it (closing > 0: the gap shrinks); the pad moves, the floor does not.
 
 Before, nothing protected the floor or bounded the descent: a 4 m/s descent at 0.08 thrust got
 only LIMIT down to z = 0 and LAND after the impact (issue 18, item 12).
@@ -35,7 +35,7 @@ def surface_under(cfg: FloorConfig, p_enu_m: tuple[float, float, float],
                   v_enu_m_s: tuple[float, float, float],
                   pad_p_enu_m: tuple[float, float, float] | None,
                   pad_v_enu_m_s: tuple[float, float, float] | None) -> Surface:
-    """The pad if the follower is over it (horizontally within ``pad_radius_m``, not below
+    """The pad if the follower is over it (horizontally within ``carrier_radius_m``, not below
     its top), else the floor. A non-finite pad estimate counts as no pad."""
     px, py, pz = p_enu_m
     vz = v_enu_m_s[2]
@@ -43,7 +43,7 @@ def surface_under(cfg: FloorConfig, p_enu_m: tuple[float, float, float],
             and math.isfinite(sum(pad_p_enu_m) + sum(pad_v_enu_m_s)):
         off = math.hypot(px - pad_p_enu_m[0], py - pad_p_enu_m[1])
         h = pz - pad_p_enu_m[2]
-        if off <= cfg.pad_radius_m and h >= 0.0:
+        if off <= cfg.carrier_radius_m and h >= 0.0:
             return Surface("pad", h, -(vz - pad_v_enu_m_s[2]), off)
     return Surface("floor", pz - cfg.floor_z_m, -vz, math.nan)
 
@@ -76,6 +76,15 @@ def contact_predicted(cfg: FloorConfig, s: Surface, k_v_per_s: float) -> bool:
     room = s.height_m - v * cfg.lookahead_s
     return room < slow_distance_m(v, cfg.contact_speed_max_m_s, k_v_per_s,
                                   cfg.brake_accel_m_s2)
+
+
+def after_command(cfg: FloorConfig, s: Surface, az_m_s2: float) -> Surface:
+    """The surface gap after ``lookahead_s`` of a command's vertical acceleration ``az``
+    (world ENU, up; the surface's own acceleration neglected)."""
+    t = cfg.lookahead_s
+    a_close = -az_m_s2
+    return Surface(s.name, s.height_m - s.closing_m_s * t - 0.5 * a_close * t * t,
+                   s.closing_m_s + a_close * t, s.offset_m)
 
 
 def descent_allowed_m_s(cfg: FloorConfig, height_m: float) -> float:

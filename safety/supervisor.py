@@ -98,6 +98,7 @@ class Supervisor:
         self._misses = 0
         self._shaping_prev: tuple[Reason, ...] = ()
         self._fence_hold = False  # FENCE_PREDICTED active at the last tick
+        self._floor_hold = False  # FLOOR_PREDICTED active at the last tick
 
     @property
     def previous_setpoint(self) -> Setpoint | None:
@@ -112,6 +113,19 @@ class Supervisor:
             return math.inf  # never received, garbage or from the future: not fresh
         return max(a, 0.0)
 
+    def _command_accel(self, inp: SupervisorInput) -> tuple[float, float, float] | None:
+        """The controller's command as an acceleration (world ENU): thrust·(R e3) − g e3
+        through the hover-thrust model; None for a garbage command."""
+        q, _ = _unit_quat(_floats(inp.cmd_q_wxyz, 4))
+        thrust = _float(inp.cmd_thrust_norm)
+        if q is None or not math.isfinite(thrust):
+            return None
+        w, x, y, z = q
+        g = 9.81
+        a = thrust / self.cfg.limits.hover_thrust_norm * g
+        return (a * 2.0 * (x * z + w * y), a * 2.0 * (y * z - w * x),
+                a * (1.0 - 2.0 * (x * x + y * y)) - g)
+
     def _release_would_breach(self, inp: SupervisorInput, px: float, py: float, pz: float,
                               vx: float, vy: float, vz: float) -> bool:
         """Would the controller's command, flown for the lookahead, end in a fence conflict?
@@ -120,15 +134,10 @@ class Supervisor:
         stop point is that of the velocity after the lookahead (``geofence.predicted_point``).
         A garbage command counts as unsafe."""
         cfg = self.cfg
-        q, _ = _unit_quat(_floats(inp.cmd_q_wxyz, 4))
-        thrust = _float(inp.cmd_thrust_norm)
-        if q is None or not math.isfinite(thrust):
+        acc = self._command_accel(inp)
+        if acc is None:
             return True
-        w, x, y, z = q
-        g = 9.81
-        a = thrust / cfg.limits.hover_thrust_norm * g
-        ax, ay = a * 2.0 * (x * z + w * y), a * 2.0 * (y * z - w * x)
-        az = a * (1.0 - 2.0 * (x * x + y * y)) - g
+        ax, ay, az = acc
         t = cfg.fence.lookahead_s
         p1 = (px + vx * t + 0.5 * ax * t * t, py + vy * t + 0.5 * ay * t * t,
               pz + vz * t + 0.5 * az * t * t)
@@ -215,8 +224,18 @@ class Supervisor:
             pad_p = _floats(inp.pad_p_enu_m, 3) if inp.pad_p_enu_m is not None else None
             pad_v = _floats(inp.pad_v_enu_m_s, 3) if inp.pad_v_enu_m_s is not None else None
             surface = floor.surface_under(cfg.floor, (px, py, pz), (vx, vy, vz), pad_p, pad_v)
-            if floor.contact_predicted(cfg.floor, surface, cfg.fallback.hold_k_v_per_s):
+            k_v = cfg.fallback.hold_k_v_per_s
+            if floor.contact_predicted(cfg.floor, surface, k_v):
                 conds.add(Reason.FLOOR_PREDICTED)
+            elif self._floor_hold:
+                # Holding above the surface: released now, a command still driving down (a
+                # controller or estimate gone wrong) would fall again; the hold stays until
+                # the command itself, flown for the lookahead, would not end in a contact
+                # conflict (as for the fence).
+                acc = self._command_accel(inp)
+                if acc is None or floor.contact_predicted(
+                        cfg.floor, floor.after_command(cfg.floor, surface, acc[2]), k_v):
+                    conds.add(Reason.FLOOR_PREDICTED)
         if inp.touchdown_blocked is not None:
             conds.add(Reason.TOUCHDOWN_BLOCKED)
         if not state_ok:
@@ -312,6 +331,7 @@ class Supervisor:
         res = self._engine.update(t, conds, armed=bool(inp.armed),
                                   resume=op is Operator.RESUME)
         self._fence_hold = Reason.FENCE_PREDICTED in res.active
+        self._floor_hold = Reason.FLOOR_PREDICTED in res.active
         action = res.action
 
         # 6. the command to send

@@ -165,3 +165,20 @@ def test_that_a_floor_config_contradiction_is_refused():
         SafetyConfig(floor=FloorConfig(brake_accel_m_s2=4.5),
                      limits=dataclasses.replace(SafetyConfig().limits, thrust_max_norm=0.7))
 
+
+
+def test_that_a_floor_hold_stays_while_the_command_would_fall_again():
+    sup = Supervisor(SafetyConfig())
+    p = np.array([0.0, 0.0, 0.6])
+    out = sup.step(healthy(0.0, p_enu_m=p, v_enu_m_s=np.array([0.0, 0.0, -2.0]),
+                           cmd_thrust_norm=0.08))
+    assert out.action is Action.HOLD
+    t = 0.0
+    for _ in range(100):  # braked to rest, the command still at minimum thrust: 2 s
+        t += 0.02
+        out = sup.step(healthy(t, p_enu_m=p, cmd_thrust_norm=0.08))
+    assert out.action is Action.HOLD and Reason.FLOOR_PREDICTED in out.triggers
+    for _ in range(40):  # a hover command releases it after clear_hold_s
+        t += 0.02
+        out = sup.step(healthy(t, p_enu_m=p, cmd_thrust_norm=0.5))
+    assert out.action < Action.HOLD and Reason.FLOOR_PREDICTED not in out.triggers
