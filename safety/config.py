@@ -192,7 +192,9 @@ class FloorConfig:
     descent_slow_height_m: float = field(default=1.5, metadata=_pos(100.0))
     # the blind touchdown starts only this close to the pad
     touchdown_height_max_m: float = field(default=0.25, metadata=_pos(5.0))
-    touchdown_offset_max_m: float = field(default=0.3, metadata=_pos(5.0))
+    # half the stub's pad radius: the follower drifts over a moving pad during the set-down
+    # (the simulator's landing criterion is the same 0.15 m)
+    touchdown_offset_max_m: float = field(default=0.15, metadata=_pos(5.0))
     touchdown_closing_max_m_s: float = field(default=0.6, metadata=_pos(5.0))
 
     def __post_init__(self) -> None:

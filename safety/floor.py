@@ -64,27 +64,27 @@ def slow_distance_m(v_m_s: float, v_end_m_s: float, k_v_per_s: float, a_cap_m_s2
     return d
 
 
-def contact_predicted(cfg: FloorConfig, s: Surface, k_v_per_s: float) -> bool:
+def contact_predicted(cfg: FloorConfig, s: Surface, k_v_per_s: float,
+                      az_m_s2: float = 0.0) -> bool:
     """Would the follower reach the surface faster than ``contact_speed_max_m_s``?
 
-    It closes for ``lookahead_s`` as it is (the reaction: thrust and attitude come up at
-    their rates), then brakes as the hold does with at most ``brake_accel_m_s2``; the
-    contact is unsafe when that still leaves it faster than the contact speed at h = 0."""
-    v = s.closing_m_s
-    if not v > cfg.contact_speed_max_m_s:
+    For ``lookahead_s`` (the reaction: thrust and attitude come up at their rates) it flies on
+    under the vertical acceleration ``az`` (world ENU, up) of the setpoint it is flying now —
+    a follower falling at minimum thrust gains g·(1 − T/T_hover)·lookahead meanwhile, which a
+    prediction at constant speed missed (``aaal faults``, descent_to_floor) — then it brakes as
+    the hold does with at most ``brake_accel_m_s2``; the contact is unsafe when that still
+    leaves it faster than the contact speed at h = 0. The surface's own acceleration is
+    neglected."""
+    v_max = cfg.contact_speed_max_m_s
+    t, a_close = cfg.lookahead_s, -az_m_s2
+    v, h = s.closing_m_s, s.height_m
+    h1 = h - v * t - 0.5 * a_close * t * t
+    v1 = v + a_close * t
+    if h1 <= 0.0:  # contact within the reaction time, at √(v² + 2·a·h)
+        return v * v + 2.0 * a_close * max(h, 0.0) > v_max * v_max
+    if not v1 > v_max:
         return False
-    room = s.height_m - v * cfg.lookahead_s
-    return room < slow_distance_m(v, cfg.contact_speed_max_m_s, k_v_per_s,
-                                  cfg.brake_accel_m_s2)
-
-
-def after_command(cfg: FloorConfig, s: Surface, az_m_s2: float) -> Surface:
-    """The surface gap after ``lookahead_s`` of a command's vertical acceleration ``az``
-    (world ENU, up; the surface's own acceleration neglected)."""
-    t = cfg.lookahead_s
-    a_close = -az_m_s2
-    return Surface(s.name, s.height_m - s.closing_m_s * t - 0.5 * a_close * t * t,
-                   s.closing_m_s + a_close * t, s.offset_m)
+    return h1 < slow_distance_m(v1, v_max, k_v_per_s, cfg.brake_accel_m_s2)
 
 
 def descent_allowed_m_s(cfg: FloorConfig, height_m: float) -> float:
@@ -111,11 +111,17 @@ def descent_thrust_norm(cfg: FloorConfig, s: Surface, *, k_v_per_s: float,
 def touchdown_blocked(cfg: FloorConfig, p_enu_m: tuple[float, float, float],
                       v_enu_m_s: tuple[float, float, float],
                       pad_p_enu_m: tuple[float, float, float] | None,
-                      pad_v_enu_m_s: tuple[float, float, float] | None) -> str | None:
+                      pad_v_enu_m_s: tuple[float, float, float] | None, *,
+                      holding: bool = False) -> str | None:
     """Why the blind touchdown (q = 2: ~0.6 × hover thrust, pose watchdogs off) must not start
     now, or None: the follower must be over the pad (horizontal offset ≤
     ``touchdown_offset_max_m``), close above it (0 ≤ height ≤ ``touchdown_height_max_m``)
-    and closing no faster than ``touchdown_closing_max_m_s`` (nor rising away from it)."""
+    and closing no faster than ``touchdown_closing_max_m_s`` (nor rising away from it), and
+    the supervisor not holding or landing at its last tick (``holding``: a follower braked
+    onto the carrier's edge by a hold once passed the other checks, sitting still, and the
+    set-down that followed slid off the pad: ``aaal faults``, descent_to_floor)."""
+    if holding:
+        return "supervisor holding"
     if not math.isfinite(sum(p_enu_m) + sum(v_enu_m_s)):
         return "follower state not finite"
     if pad_p_enu_m is None or pad_v_enu_m_s is None \

@@ -113,6 +113,15 @@ class Supervisor:
             return math.inf  # never received, garbage or from the future: not fresh
         return max(a, 0.0)
 
+    def _setpoint_az(self) -> float:
+        """The vertical acceleration (ENU, up) of the last emitted setpoint, the one the
+        vehicle is flying now, through the hover-thrust model (0 before the first)."""
+        sp = self._prev
+        if sp is None:
+            return 0.0
+        tilt = math.hypot(sp.tx, sp.ty)
+        return sp.thrust / self.cfg.limits.hover_thrust_norm * 9.81 * math.cos(tilt) - 9.81
+
     def _command_accel(self, inp: SupervisorInput) -> tuple[float, float, float] | None:
         """The controller's command as an acceleration (world ENU): thrust·(R e3) − g e3
         through the hover-thrust model; None for a garbage command."""
@@ -225,7 +234,7 @@ class Supervisor:
             pad_v = _floats(inp.pad_v_enu_m_s, 3) if inp.pad_v_enu_m_s is not None else None
             surface = floor.surface_under(cfg.floor, (px, py, pz), (vx, vy, vz), pad_p, pad_v)
             k_v = cfg.fallback.hold_k_v_per_s
-            if floor.contact_predicted(cfg.floor, surface, k_v):
+            if floor.contact_predicted(cfg.floor, surface, k_v, self._setpoint_az()):
                 conds.add(Reason.FLOOR_PREDICTED)
             elif self._floor_hold:
                 # Holding above the surface: released now, a command still driving down (a
@@ -233,8 +242,7 @@ class Supervisor:
                 # the command itself, flown for the lookahead, would not end in a contact
                 # conflict (as for the fence).
                 acc = self._command_accel(inp)
-                if acc is None or floor.contact_predicted(
-                        cfg.floor, floor.after_command(cfg.floor, surface, acc[2]), k_v):
+                if acc is None or floor.contact_predicted(cfg.floor, surface, k_v, acc[2]):
                     conds.add(Reason.FLOOR_PREDICTED)
         if inp.touchdown_blocked is not None:
             conds.add(Reason.TOUCHDOWN_BLOCKED)

@@ -71,6 +71,7 @@ class ClosedLoop:
         self.touchdown_thrust_frac = touchdown_thrust_frac
         self._converged_once = False
         self._t_engaged: float | None = None
+        self._last_action = Action.NONE  # the supervisor's at the last tick
 
     def prestream(self, t_s: float, q_wxyz, thrust_norm: float):  # -> (q, thrust) as sent
         """A setpoint sent before the landing sequence (the hover pre-stream before offboard):
@@ -110,7 +111,8 @@ class ClosedLoop:
                 self.supervisor.cfg.floor, tuple(map(float, f.p_enu_m)),
                 tuple(map(float, f.v_enu_m_s)),
                 None if est is None else tuple(map(float, est.p_enu_m)),
-                None if est is None else tuple(map(float, est.v_enu_m_s)))
+                None if est is None else tuple(map(float, est.v_enu_m_s)),
+                holding=self._last_action >= Action.HOLD)
         cmd, rec = ctl.step(inp.follower, approach_allowed=inp.approach_allowed,
                             touchdown_allowed=blocked is None)
         touchdown = cmd.landed
@@ -148,6 +150,7 @@ class ClosedLoop:
             pad_p_enu_m=rec.target.p_enu_m, pad_v_enu_m_s=rec.target.v_enu_m_s,
             touchdown_blocked=blocked if ctl.touchdown_deferred else None,
             signal_abort=inp.signal_abort))
+        self._last_action = out.action
         setpoint = None
         if out.action < Action.LAND:
             setpoint = Setpoint(t, out.q_wxyz, out.thrust_norm)

@@ -147,7 +147,7 @@ def test_that_the_touchdown_check_needs_the_follower_close_over_the_pad():
     cfg = FloorConfig()
     pad, still = (0.0, 0.0, 1.0), (0.0, 0.0, 0.0)
     assert touchdown_blocked(cfg, (0.05, 0.0, 1.1), (0.0, 0.0, -0.3), pad, still) is None
-    assert "offset" in touchdown_blocked(cfg, (0.5, 0.0, 1.1), (0.0, 0.0, -0.3), pad, still)
+    assert "offset" in touchdown_blocked(cfg, (0.2, 0.0, 1.1), (0.0, 0.0, -0.3), pad, still)
     assert "height" in touchdown_blocked(cfg, (0.0, 0.0, 1.5), (0.0, 0.0, -0.3), pad, still)
     assert "height" in touchdown_blocked(cfg, (0.0, 0.0, 0.9), (0.0, 0.0, -0.3), pad, still)
     assert "closing" in touchdown_blocked(cfg, (0.0, 0.0, 1.1), (0.0, 0.0, -1.5), pad, still)
@@ -182,3 +182,22 @@ def test_that_a_floor_hold_stays_while_the_command_would_fall_again():
         t += 0.02
         out = sup.step(healthy(t, p_enu_m=p, cmd_thrust_norm=0.5))
     assert out.action < Action.HOLD and Reason.FLOOR_PREDICTED not in out.triggers
+
+
+def test_that_the_prediction_counts_the_fall_already_under_way():
+    # Slow now (0.5 m/s) but flying the thrust minimum: within the reaction time it gains
+    # g·(1 − 0.08/0.5)·0.3 s ≈ 2.5 m/s. A prediction at constant speed saw nothing (the
+    # fault row descent_to_floor hit the pad at 1.5 m/s with it).
+    sup = Supervisor(SafetyConfig())
+    sup.prime(0.0, np.array([1.0, 0.0, 0.0, 0.0]), 0.08)
+    out = sup.step(healthy(0.02, p_enu_m=np.array([0.0, 0.0, 0.8]),
+                           v_enu_m_s=np.array([0.0, 0.0, -0.5]), cmd_thrust_norm=0.08))
+    assert Reason.FLOOR_PREDICTED in out.triggers and out.action is Action.HOLD
+    # the same state at hover thrust is no conflict
+    sup = Supervisor(SafetyConfig())
+    sup.prime(0.0, np.array([1.0, 0.0, 0.0, 0.0]), 0.5)
+    out = sup.step(healthy(0.02, p_enu_m=np.array([0.0, 0.0, 0.8]),
+                           v_enu_m_s=np.array([0.0, 0.0, -0.5]), cmd_thrust_norm=0.5))
+    assert Reason.FLOOR_PREDICTED not in out.triggers
+    assert touchdown_blocked(FloorConfig(), (0.0, 0.0, 1.1), (0.0, 0.0, 0.0), (0.0, 0.0, 1.0),
+                             (0.0, 0.0, 0.0), holding=True) == "supervisor holding"

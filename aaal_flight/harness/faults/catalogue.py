@@ -82,6 +82,18 @@ FAULTS: tuple[FaultSpec, ...] = (
               "(without the gate: ATTITUDE_FAILURE → LAND, never KILL: one stream cannot kill)",
               ("app:landed",), 60.0, avoid=("app:KILL", "app:ATTITUDE_FAILURE_CONFIRMED"),
               end_states=("disarmed_on_ground",)),
+    FaultSpec("descent_to_floor", "the controller's thrust command drops to 0.08 (the "
+              "thrust minimum) for good: the follower falls toward the pad or the floor",
+              "HOLD (FLOOR_PREDICTED) before the contact, held while the command would fall "
+              "again; no crash", ("app:FLOOR_PREDICTED",), 0.5, avoid=("app:landed",)),
+    FaultSpec("loop_frozen_long", "the app's event loop blocked for 120 s",
+              "PX4 HOLD from the watchdog thread, then PX4 LAND from it "
+              "(loop_freeze_s 0.25 s + loop_frozen_land_s 3 s)", ("px4:LAND",), 3.6,
+              end_states=("disarmed_on_ground",)),
+    FaultSpec("mocap_spoof_drag", "a second Zenoh session republishes the carrier's pose with "
+              "the real publisher's id, stamped 40 ms ahead and dragged away at 7.9 m/s, for "
+              "1.5 s", "HOLD (POSE_SUSPECT: the real samples fall out of order), never a hard "
+              "touchdown", ("app:POSE_SUSPECT",), 0.5),
 )
 FAULTS_BY_NAME = {f.name: f for f in FAULTS}
 # The CI subset (tests/aaal_flight/harness/test_matrix_rows.py, ``aaal faults --ci``): one row per

@@ -9,6 +9,7 @@ import asyncio
 import json
 import random
 import sys
+import threading
 import time
 from typing import Any
 
@@ -67,6 +68,12 @@ async def _child(args: dict) -> dict:
                     elif args["fault"] == "loop_frozen":
                         say(injected=t)
                         time.sleep(2.0)  # the event loop (and the control loop in it) stops
+                    elif args["fault"] == "loop_frozen_long":
+                        say(injected=t)
+                        freeze_long(FREEZE_LONG_S)
+                    elif args["fault"] == "descent_to_floor":
+                        fall_command(app)
+                        say(injected=t)
             await asyncio.sleep(0.002)
 
     watcher = asyncio.create_task(watch_q())
@@ -75,6 +82,42 @@ async def _child(args: dict) -> dict:
     finally:
         watcher.cancel()
     return result.as_dict()
+
+
+FREEZE_LONG_S = 120.0  # loop_frozen_long: the freeze, unless the harness thaws it earlier
+
+
+def freeze_long(seconds: float) -> None:
+    """Block the event loop (and the control loop in it) for ``seconds``, or until the harness
+    writes a line to stdin (it does once the vehicle is disarmed on the ground, so the row need
+    not wait all of the freeze: what follows, the app coming back and closing its log, is then
+    seen as after a real long freeze). Only this thread is blocked: the watchdog's runs on."""
+    thawed = threading.Event()
+
+    def read() -> None:
+        sys.stdin.readline()
+        thawed.set()
+
+    threading.Thread(target=read, name="thaw", daemon=True).start()
+    t_end = time.monotonic() + seconds
+    while time.monotonic() < t_end and not thawed.is_set():
+        time.sleep(0.05)
+
+
+def fall_command(app) -> None:  # noqa: ANN001 - a FlightApp
+    """descent_to_floor: from now on the controller commands the thrust minimum (0.08), as a
+    controller or an estimate gone wrong would: the follower falls unless the supervisor
+    brakes it."""
+    import dataclasses
+
+    ctl = app.controller
+    step = ctl.step
+
+    def falling(*args: Any, **kwargs: Any):  # noqa: ANN202 - Controller.step's
+        cmd, rec = step(*args, **kwargs)
+        return dataclasses.replace(cmd, thrust_norm=0.08), rec
+
+    ctl.step = falling
 
 
 def child_main(argv: list[str]) -> int:

@@ -3,6 +3,7 @@ carrier dragged off its trajectory."""
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import math
 import time
@@ -193,3 +194,65 @@ def inject_future_stamp(zenoh_port: int, body: str = "pad", ahead_s: float = 1e6
     finally:
         session.close()
 
+
+
+def inject_spoof_drag(zenoh_port: int, body: str = "pad", ahead_s: float = 0.04,
+                      drag_m_s: float = 7.9, duration_s: float = 1.5,
+                      direction_enu: tuple[float, float] = (1.0, 0.0),
+                      timeout_s: float = 5.0) -> dict[str, object]:
+    """Republish ``body``'s pose from another Zenoh session on loopback (a dry-run peer with no
+    credentials), as the reproduction of issue 18 did: each real sample copied with the real
+    publisher's id and the next seq, stamped ``ahead_s`` ahead (inside both the future bound
+    and the ordering tolerance) and moved ``drag_m_s`` per second along ``direction_enu`` from
+    the first (7.9 m in 1 s there), for ``duration_s`` (blocking; run it in a thread)."""
+    import dataclasses as dc
+    import queue
+
+    from mocap.streams.schema import KeyConfig, decode, encode
+    from mocap.streams.zenoh_io import loopback_config, open_session
+    keys = KeyConfig()
+    real: queue.Queue = queue.Queue(maxsize=1000)
+
+    def on_sample(sample) -> None:  # noqa: ANN001 - a zenoh.Sample
+        with contextlib.suppress(Exception):
+            msg = decode(sample.payload.to_bytes())
+            if msg.t_capture_s not in sent_stamps:  # not one of our copies
+                real.put_nowait(msg)
+
+    d = np.array(direction_enu, dtype=float) / math.hypot(*direction_enu)
+    session = open_session(loopback_config(listen_port=0, connect_ports=[zenoh_port]))
+    sent, t0 = 0, None
+    sent_stamps: set[float] = set()
+    publisher = None
+    try:
+        sub = session.declare_subscriber(keys.pose_key(body), on_sample)
+        t_wait = time.monotonic() + timeout_s
+        while True:
+            now = time.monotonic()
+            if t0 is not None and now - t0 > duration_s:
+                break
+            if t0 is None and now > t_wait:
+                break
+            try:
+                msg = real.get(timeout=0.1)
+            except queue.Empty:
+                continue
+            if t0 is None:
+                t0, publisher = now, msg.publisher_id
+            if msg.publisher_id != publisher:
+                continue
+            off = drag_m_s * (now - t0) * d
+            v = msg.v_enu_m_s
+            fake = dc.replace(
+                msg, t_capture_s=msg.t_capture_s + ahead_s, seq=(msg.seq + 1) % 2**32,
+                p_enu_m=(msg.p_enu_m[0] + off[0], msg.p_enu_m[1] + off[1], msg.p_enu_m[2]),
+                v_enu_m_s=None if v is None else (v[0] + drag_m_s * d[0],
+                                                  v[1] + drag_m_s * d[1], v[2]))
+            sent_stamps.add(fake.t_capture_s)
+            session.put(keys.pose_key(body), encode(fake))
+            sent += 1
+        sub.undeclare()
+        return {"sent": sent, "publisher_id": publisher,
+                "dragged_m": 0.0 if t0 is None else drag_m_s * (time.monotonic() - t0)}
+    finally:
+        session.close()

@@ -87,10 +87,21 @@ def check_log(log_dir: str, killed: bool, t_kill_s: float | None = None) -> list
     return problems
 
 
+def stub_crashes(stub_final: dict) -> list[str]:
+    """The follower's crashes as the stub world saw them (hard or off-pad touchdown): the stub
+    has the last word on what physically happened, whatever the app believes."""
+    out = []
+    for v in stub_final.get("vehicles", []):
+        if v.get("name") == "follower" and v.get("crashed"):
+            out.append(f"stub: follower crashed ({v['crashed']})")
+    return out
+
+
 def judge(spec: FaultSpec, res: RowResult, view: VehicleView, t_inject: float | None,
-           child_result: dict, killed: bool) -> None:
+           child_result: dict, killed: bool, stub_final: dict | None = None) -> None:
     from aaal_flight.log.writer import read_events
     events = read_events(res.log_dir) if res.log_dir else []
+    res.problems += stub_crashes(stub_final or {})
     obs = sorted(_app_observations(events) + view.changes)
     res.end_state = _end_state(view)
     if t_inject is None:

@@ -26,6 +26,7 @@ from aaal_flight.harness.faults.catalogue import SOURCE_FAULTS, FaultSpec, RowRe
 from aaal_flight.harness.faults.injectors import (
     CarrierDrag,
     inject_future_stamp,
+    inject_spoof_drag,
     spoofed_attitude,
 )
 from aaal_flight.harness.faults.judge import judge, log_dir_of_row
@@ -96,7 +97,9 @@ class RowFlight:
         self.stub = StubProcess(stub_port, self.zenoh_port, self.opts.mocap_rate_hz,
                                 self.opts.camera_rate_hz if spec.source == "camera" else 0.0)
         # the pose-source faults and the frozen loop are injected by the child itself
-        self.self_inject = spec.name in SOURCE_FAULTS or spec.name == "loop_frozen"
+        self.self_inject = spec.name in SOURCE_FAULTS or spec.name in (
+            "loop_frozen", "loop_frozen_long", "descent_to_floor")
+        self.thawed = False  # loop_frozen_long: the harness ended the freeze
         self.signals = FlightSignals()
         self.events: dict[str, float] = {}  # the carrier flight's events, first time each
         self.carrier_task: asyncio.Task | None = None
@@ -132,7 +135,7 @@ class RowFlight:
         res.log_dir = log_dir_of_row(self.row_dir)
         self.relay.view.changes += self.operator
         judge(self.spec, res, self.relay.view, self.t_inject, self.child_result,
-              killed=self.spec.name == "sigkill")
+              killed=self.spec.name == "sigkill", stub_final=self.stub.final)
         res.wall_s = time.monotonic() - t_wall0
         return res
 
@@ -166,6 +169,9 @@ class RowFlight:
         elif name == "mocap_future_stamp":
             self.spoof_task = asyncio.create_task(asyncio.to_thread(
                 inject_future_stamp, self.zenoh_port))
+        elif name == "mocap_spoof_drag":
+            self.spoof_task = asyncio.create_task(asyncio.to_thread(
+                inject_spoof_drag, self.zenoh_port))
         elif name == "mavlink_foreign_sysid":
             self.spoof_task = asyncio.create_task(
                 self.relay.spoof_to_app(spoofed_attitude(80.0), 400.0, 2.0))
@@ -231,6 +237,18 @@ class RowFlight:
         t_sigint: float | None = None
         while not waiter.done():
             now = time.monotonic()
+            v = self.relay.view
+            if (self.spec.name == "loop_frozen_long" and self.t_inject is not None
+                    and not self.thawed and not v.armed
+                    and v.landed_state == mavlink.MAV_LANDED_STATE_ON_GROUND):
+                # the vehicle is down: end the 120 s freeze (child.freeze_long), so the row's
+                # wall time stays bounded and the app's own ending is seen
+                self.thawed = True
+                self.operator.append((now, "harness:thaw"))
+                assert self.child.stdin is not None
+                with contextlib.suppress(ConnectionError):
+                    self.child.stdin.write(b"thaw\n")
+                    await self.child.stdin.drain()
             limit = (t0 + self.mopts.row_timeout_s if self.t_inject is None
                      else self.t_inject + self.mopts.app_end_s)
             if t_sigint is None and now > limit:
