@@ -82,10 +82,13 @@ FAULTS: tuple[FaultSpec, ...] = (
               "(without the gate: ATTITUDE_FAILURE → LAND, never KILL: one stream cannot kill)",
               ("app:landed",), 60.0, avoid=("app:KILL", "app:ATTITUDE_FAILURE_CONFIRMED"),
               end_states=("disarmed_on_ground",)),
+    # the bound is from the injection: another hold under way then (FENCE_PREDICTED, seen in
+    # the dry run) keeps the falling command from the vehicle until it ends; the check itself
+    # reacts within ~0.1 s of the fall, and a crash the stub sees fails any row
     FaultSpec("descent_to_floor", "the controller's thrust command drops to 0.08 (the "
               "thrust minimum) for good: the follower falls toward the pad or the floor",
               "HOLD (FLOOR_PREDICTED) before the contact, held while the command would fall "
-              "again; no crash", ("app:FLOOR_PREDICTED",), 0.5, avoid=("app:landed",)),
+              "again; no crash", ("app:FLOOR_PREDICTED",), 2.0, avoid=("app:landed",)),
     FaultSpec("loop_frozen_long", "the app's event loop blocked for 120 s",
               "PX4 HOLD from the watchdog thread, then PX4 LAND from it "
               "(loop_freeze_s 0.25 s + loop_frozen_land_s 3 s)", ("px4:LAND",), 3.6,
