@@ -110,13 +110,13 @@ def near_pad_loop(vz_m_s: float) -> tuple[ClosedLoop, list]:
     def at(t: float, z: float, vz: float) -> TickInput:
         f = FollowerState(t, np.array([0.0, 0.0, z]), np.array([0.0, 0.0, vz]), Q_LEVEL)
         return TickInput(t_s=t, follower=f, source=SourceStatus(t_pose_s=t),
-                         link=LinkStatus(t_telemetry_s=t),
+                         link=LinkStatus.fresh(t, battery_frac=0.9),
                          measurements=(TargetMeasurement(t, pad.copy()),),
                          t_landing_start_s=0.0)
     while t < 1.5:  # converge at 0.6 m above the pad: q = 1
         outs.append(loop.step(at(t, 1.6, 0.0)))
         t += 0.02
-    assert outs[-1].record.q == 1
+    assert outs[-1].record.q == 1 and outs[-1].action < Action.HOLD
     outs.append(loop.step(at(t, 1.1, vz_m_s)))
     return loop, outs
 
