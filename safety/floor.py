@@ -87,6 +87,19 @@ def contact_predicted(cfg: FloorConfig, s: Surface, k_v_per_s: float,
     return h1 < slow_distance_m(v1, v_max, k_v_per_s, cfg.brake_accel_m_s2)
 
 
+def hold_needed(cfg: FloorConfig, s: Surface, k_v_per_s: float, *, az_now_m_s2: float,
+                holding: bool, az_cmd_m_s2: float | None) -> bool:
+    """FLOOR_PREDICTED: a contact predicted under the setpoint flown now (``az_now``); or,
+    already holding, under the controller's command (``az_cmd``, None: garbage): released
+    now, a command still driving down (a controller or estimate gone wrong) would fall again,
+    so the hold stays until the command itself would not end in a contact conflict (as the
+    fence's hold does)."""
+    if contact_predicted(cfg, s, k_v_per_s, az_now_m_s2):
+        return True
+    return holding and (az_cmd_m_s2 is None
+                        or contact_predicted(cfg, s, k_v_per_s, az_cmd_m_s2))
+
+
 def descent_allowed_m_s(cfg: FloorConfig, height_m: float) -> float:
     """The descent-rate limit at ``height_m`` above the surface: ``contact_speed_max_m_s`` at
     the surface, growing linearly to ``descent_max_m_s`` at ``descent_slow_height_m``."""

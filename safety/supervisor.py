@@ -233,17 +233,11 @@ class Supervisor:
             pad_p = _floats(inp.pad_p_enu_m, 3) if inp.pad_p_enu_m is not None else None
             pad_v = _floats(inp.pad_v_enu_m_s, 3) if inp.pad_v_enu_m_s is not None else None
             surface = floor.surface_under(cfg.floor, (px, py, pz), (vx, vy, vz), pad_p, pad_v)
-            k_v = cfg.fallback.hold_k_v_per_s
-            if floor.contact_predicted(cfg.floor, surface, k_v, self._setpoint_az()):
+            acc = self._command_accel(inp)
+            if floor.hold_needed(cfg.floor, surface, cfg.fallback.hold_k_v_per_s,
+                                 az_now_m_s2=self._setpoint_az(), holding=self._floor_hold,
+                                 az_cmd_m_s2=None if acc is None else acc[2]):
                 conds.add(Reason.FLOOR_PREDICTED)
-            elif self._floor_hold:
-                # Holding above the surface: released now, a command still driving down (a
-                # controller or estimate gone wrong) would fall again; the hold stays until
-                # the command itself, flown for the lookahead, would not end in a contact
-                # conflict (as for the fence).
-                acc = self._command_accel(inp)
-                if acc is None or floor.contact_predicted(cfg.floor, surface, k_v, acc[2]):
-                    conds.add(Reason.FLOOR_PREDICTED)
         if inp.touchdown_blocked is not None:
             conds.add(Reason.TOUCHDOWN_BLOCKED)
         if not state_ok:
