@@ -186,7 +186,7 @@ class Supervisor:
         thrust = _float(thrust_norm)
         if q is None or not math.isfinite(thrust):
             q, thrust = (1.0, 0.0, 0.0, 0.0), lim.hover_thrust_norm
-        tx, ty, yaw = attitude.decompose(*q, yaw_if_undefined=0.0)
+        tx, ty, yaw = attitude.decompose(*q)  # yaw 0 when undefined
         sp = shape(Setpoint(tx, ty, yaw, thrust), None, 0.0, tilt_max_rad=self._tilt_max,
                    thrust_min=lim.thrust_min_norm, thrust_max=lim.thrust_max_norm,
                    tilt_rate_rad_s=self._tilt_rate, yaw_rate_rad_s=self._yaw_rate,

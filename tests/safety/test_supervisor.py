@@ -346,7 +346,8 @@ def test_that_the_first_supervised_tick_is_rate_limited_from_the_prestream(clock
     out = primed.step(healthy(t0 + 0.02, cmd_q_wxyz=tilted))
     assert Reason.RATE_LIMITED in out.triggers
     lim = SafetyConfig().limits
-    assert tilt_deg(out.q_wxyz) <= lim.tilt_rate_max_deg_s * 0.02 + 1e-6
+    # from the primed setpoint over the 20 ms since it: as far as the rate allows, no further
+    assert tilt_deg(out.q_wxyz) == pytest.approx(lim.tilt_rate_max_deg_s * 0.02, rel=1e-6)
 
 
 def test_that_the_prestream_goes_through_the_static_limits(clock):
@@ -357,6 +358,8 @@ def test_that_the_prestream_goes_through_the_static_limits(clock):
     assert tilt_deg(q) <= lim.tilt_max_deg + 1e-6 and thrust == lim.thrust_max_norm
     q, thrust = sup.prime(clock.tick(), [float("nan")] * 4, 0.5)
     assert np.allclose(q, LEVEL) and thrust == lim.hover_thrust_norm
+    q, _ = sup.prime(clock.tick(), [0.0, 1.0, 0.0, 0.0], 0.5)  # upside down: yaw undefined
+    assert tilt_deg(q) == pytest.approx(lim.tilt_max_deg) and abs(q[3]) < 1e-12  # yaw 0
 
 
 def test_that_an_unconverged_estimator_holds_and_says_so(sup, clock):
