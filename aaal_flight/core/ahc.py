@@ -222,4 +222,4 @@ class AHC:
         """η, θ̂, ω̂, e_aw and the last â_d, per axis."""
         return {"eta": self.eta.copy(), "theta_hat": self.theta_hat.copy(),
                 "omega_hat": self.omega_hat_rad_s, "e_aw": self._aw.e_aw.copy(),
-                "a_d_hat": np.array(self.a_d_hat, dtype=float)}
+                "a_d_hat": self.a_d_hat.copy()}

@@ -144,4 +144,4 @@ class SHC:
     def state(self) -> dict[str, np.ndarray]:
         """``x_c`` (integrator row then oscillator pairs), ``e_aw`` and the last ``a_d_hat``."""
         return {"x_c": self.x_c.copy(), "e_aw": self.e_aw.copy(),
-                "a_d_hat": np.array(self.a_d_hat, dtype=float)}
+                "a_d_hat": self.a_d_hat.copy()}
