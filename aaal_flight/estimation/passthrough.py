@@ -16,26 +16,26 @@ class Passthrough:
     """Ideal-sensing estimator; implements ``TargetEstimator``. Always converged once fed."""
 
     def __init__(self) -> None:
-        self._last: TargetMeasurement | None = None
-        self._v = np.zeros(3)
+        # the last measurement and its velocity (zero when it has none), as floats
+        self._last: tuple[TargetMeasurement, np.ndarray] | None = None
         self.dropped_out_of_order = 0
 
     def update(self, meas: TargetMeasurement) -> None:
-        if self._last is not None and meas.t_meas_s < self._last.t_meas_s:
+        if self._last is not None and meas.t_meas_s < self._last[0].t_meas_s:
             self.dropped_out_of_order += 1
             return
-        self._last = meas
-        self._v = (np.zeros(3) if meas.v_enu_m_s is None
-                   else np.asarray(meas.v_enu_m_s, dtype=float).copy())
+        v = (np.zeros(3) if meas.v_enu_m_s is None
+             else np.asarray(meas.v_enu_m_s, dtype=float).copy())
+        self._last = (meas, v)
 
     def estimate(self, t_s: float) -> TargetEstimate | None:
         if self._last is None:
             return None
-        tau = t_s - self._last.t_meas_s
+        meas, v = self._last
         return TargetEstimate(
             t_s=t_s,
-            p_enu_m=np.asarray(self._last.p_enu_m, dtype=float) + tau * self._v,
-            v_enu_m_s=self._v.copy(),
+            p_enu_m=meas.p_enu_m + (t_s - meas.t_meas_s) * v,  # floats: v is
+            v_enu_m_s=v.copy(),
             a_enu_m_s2=np.zeros(3),
         )
 

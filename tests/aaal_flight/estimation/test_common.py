@@ -127,3 +127,12 @@ def test_that_passthrough_holds_a_position_without_velocity_and_drops_older_samp
     e = est.estimate(2.5)  # no velocity measured: held in place
     np.testing.assert_array_equal(e.p_enu_m, [4.0, 5.0, 6.0])
     np.testing.assert_array_equal(e.v_enu_m_s, np.zeros(3))
+
+
+def test_that_passthrough_answers_in_floats_when_measured_in_integers():
+    est = Passthrough()
+    est.update(TargetMeasurement(t_meas_s=2, p_enu_m=np.array([1, 2, 3]),
+                                 v_enu_m_s=np.array([1, 0, -1])))
+    e = est.estimate(3)
+    assert e.p_enu_m.dtype == float and e.v_enu_m_s.dtype == float
+    np.testing.assert_array_equal(e.p_enu_m, [2.0, 2.0, 2.0])
