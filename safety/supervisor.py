@@ -25,7 +25,7 @@ from safety.actions import Action, Operator, Reason
 from safety.config import SafetyConfig
 from safety.engine import Engine
 from safety.fallback import brake
-from safety.limits import Setpoint, shape
+from safety.limits import Setpoint, Shaped, shape
 from safety.messages import SupervisorInput, SupervisorOutput
 from safety.policy import SHAPING_ACTIONS, rules
 
@@ -113,6 +113,15 @@ class Supervisor:
             return math.inf  # never received, garbage or from the future: not fresh
         return max(a, 0.0)
 
+    def _shape(self, target: Setpoint, prev: Setpoint | None, dt: float,
+               tilt_max: float) -> Shaped:
+        """``limits.shape`` with the configured limits (rates only apply with a ``prev``)."""
+        lim = self.cfg.limits
+        return shape(target, prev, dt, tilt_max_rad=tilt_max, thrust_min=lim.thrust_min_norm,
+                     thrust_max=lim.thrust_max_norm, tilt_rate_rad_s=self._tilt_rate,
+                     yaw_rate_rad_s=self._yaw_rate,
+                     thrust_rate_per_s=lim.thrust_rate_max_per_s)
+
     def _setpoint_az(self) -> float:
         """The vertical acceleration (ENU, up) of the last emitted setpoint, the one the
         vehicle is flying now, through the hover-thrust model (0 before the first)."""
@@ -187,10 +196,7 @@ class Supervisor:
         if q is None or not math.isfinite(thrust):
             q, thrust = (1.0, 0.0, 0.0, 0.0), lim.hover_thrust_norm
         tx, ty, yaw = attitude.decompose(*q)  # yaw 0 when undefined
-        sp = shape(Setpoint(tx, ty, yaw, thrust), None, 0.0, tilt_max_rad=self._tilt_max,
-                   thrust_min=lim.thrust_min_norm, thrust_max=lim.thrust_max_norm,
-                   tilt_rate_rad_s=self._tilt_rate, yaw_rate_rad_s=self._yaw_rate,
-                   thrust_rate_per_s=lim.thrust_rate_max_per_s).setpoint
+        sp = self._shape(Setpoint(tx, ty, yaw, thrust), None, 0.0, self._tilt_max).setpoint
         self._prev = sp
         if math.isfinite(t):
             self._t_prev = t
@@ -375,10 +381,7 @@ class Supervisor:
                     if need is not None and need > cthrust:
                         target = Setpoint(tx, ty, cyaw, need)
                         shaping.append(Reason.DESCENT_LIMITED)
-            shaped = shape(target, prev, dt, tilt_max_rad=tilt_max,
-                           thrust_min=lim.thrust_min_norm, thrust_max=lim.thrust_max_norm,
-                           tilt_rate_rad_s=self._tilt_rate, yaw_rate_rad_s=self._yaw_rate,
-                           thrust_rate_per_s=lim.thrust_rate_max_per_s)
+            shaped = self._shape(target, prev, dt, tilt_max)
             sp = shaped.setpoint
             if source == "controller":
                 if shaped.tilt_limited:
