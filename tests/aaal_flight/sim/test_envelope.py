@@ -45,7 +45,7 @@ def test_that_the_worst_corner_is_the_lowest_and_nothing_landed_is_lowest_of_all
 
 # Known misses on the shipped gains (docs/control.md §10): at 1.0 rad/s a vehicle 15 % weaker
 # than the controller believes, and the combined corner, leave SHC's harmonic model
-# unconverged when the funnel lets it down (off centre / closing too fast at q = 2). Since
+# unconverged when the funnel lets it down (planar error over 0.15 m at q = 2). Since
 # the margin design (lead 0.25/0.04 s, PO Γ 3.5 L 1 horizontally, AHC's direct term 0.3) SHC
 # at +25 % mass and PO and AHC at the combined corner land. Strict: a fix makes these fail
 # until the mark goes.
