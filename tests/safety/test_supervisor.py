@@ -398,3 +398,18 @@ def test_that_the_flown_vertical_acceleration_is_the_last_setpoint_s(sup, clock)
         want = out.thrust_norm / hover * 9.81 * quat_to_rotmat(out.q_wxyz)[2, 2] - 9.81
         assert out.thrust_norm == pytest.approx(thrust)
         assert sup._setpoint_az() == pytest.approx(want, rel=1e-9, abs=1e-12)
+
+
+def test_that_a_first_tick_without_a_valid_time_lands():
+    sup = Supervisor(SafetyConfig())
+    out = sup.step(healthy(math.nan))
+    assert out.action is Action.LAND and Reason.TIME_INVALID in out.triggers
+
+
+def test_that_a_prime_without_a_valid_time_gives_no_rate_budget():
+    # the primed setpoint is kept, but no time since it is known: the first tick may not move
+    sup = Supervisor(SafetyConfig())
+    sup.prime(math.nan, LEVEL, 0.5)
+    tilted = np.array([math.cos(0.2), math.sin(0.2), 0.0, 0.0])
+    out = sup.step(healthy(10.0, cmd_q_wxyz=tilted))
+    assert Reason.RATE_LIMITED in out.triggers and tilt_deg(out.q_wxyz) == pytest.approx(0.0)
