@@ -413,3 +413,11 @@ def test_that_a_prime_without_a_valid_time_gives_no_rate_budget():
     tilted = np.array([math.cos(0.2), math.sin(0.2), 0.0, 0.0])
     out = sup.step(healthy(10.0, cmd_q_wxyz=tilted))
     assert Reason.RATE_LIMITED in out.triggers and tilt_deg(out.q_wxyz) == pytest.approx(0.0)
+
+
+def test_that_a_tick_at_the_same_time_as_the_last_is_not_time_going_backwards(sup):
+    sup.step(healthy(10.0))
+    out = sup.step(healthy(10.0))
+    assert Reason.TIME_INVALID not in out.triggers and out.action is Action.NONE
+    out = sup.step(healthy(9.99))
+    assert Reason.TIME_INVALID in out.triggers  # backwards
