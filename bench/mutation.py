@@ -203,9 +203,12 @@ def modules_of(target: Target) -> list[str]:
 
 
 def _commit() -> str:
+    """HEAD, with ``+changes`` when the working tree (which is what is copied) differs."""
     out = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=ROOT, capture_output=True,
                          text=True, check=False)
-    return out.stdout.strip() or "unknown"
+    dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=ROOT,
+                           capture_output=True, text=True, check=False).stdout.strip()
+    return (out.stdout.strip() or "unknown") + ("+changes" if dirty else "")
 
 
 def load_record(path: Path) -> dict[str, dict]:
@@ -272,13 +275,15 @@ def main(argv: list[str] | None = None) -> int:
                 if args.resume and module in record:
                     rows.append(record[module])
                     continue
+                # the tree is copied when the module's run starts: stamp it then
+                commit = _commit()
+                stamp = datetime.datetime.now(datetime.UTC).strftime("%Y-%m-%dT%H:%MZ")
                 results, work = run_target(target, [module], args.max_children, args.keep, log)
                 done = summarise(results)
                 rows += done
                 if args.record:
-                    stamp = datetime.datetime.now(datetime.UTC).strftime("%Y-%m-%dT%H:%MZ")
                     for r in done:
-                        record[module] = {**r, "file": module, "commit": _commit(), "at": stamp}
+                        record[module] = {**r, "file": module, "commit": commit, "at": stamp}
                     save_record(args.record, record)
                 if args.survivors:
                     names = [n for by in results.values() for k, v in by.items()
