@@ -421,3 +421,47 @@ def test_that_a_tick_at_the_same_time_as_the_last_is_not_time_going_backwards(su
     assert Reason.TIME_INVALID not in out.triggers and out.action is Action.NONE
     out = sup.step(healthy(9.99))
     assert Reason.TIME_INVALID in out.triggers  # backwards
+
+
+def test_that_the_decision_log_measures_what_the_tick_saw():
+    sup = Supervisor(SafetyConfig())
+    sup.step(healthy(10.0))
+    inp = healthy(10.02, t_pose_s=10.01, t_camera_s=10.0, t_marker_s=9.98,
+                  t_telemetry_s=10.015, cmd_t_s=10.0, battery_frac=0.7, logic_q=1)
+    m = sup.step(inp).measures
+    expected = {"age_pose_s": 0.01, "age_camera_s": 0.02, "age_marker_s": 0.04,
+                "age_telemetry_s": 0.005, "age_command_s": 0.02, "dt_s": 0.02,
+                "fence_inside_m": 2.0,  # (0, 0, 1.5): 2 m above the floor at −0.5
+                "cmd_quat_norm": 1.0, "cmd_thrust_norm": 0.5, "deadline_misses": 0.0,
+                "logic_q": 1.0, "battery_frac": 0.7}
+    for key, value in expected.items():
+        assert m[key] == pytest.approx(value, abs=1e-9), key
+    # at rest the predicted stop point is the position; the prediction leaves the floor out:
+    # 2.5 m below the 4 m ceiling
+    assert m["fence_predicted_inside_m"] == pytest.approx(2.5, abs=1e-9)
+    for key in ("age_attitude_s", "age_heartbeat_s", "age_flight_mode_s"):
+        assert key in m
+
+
+def test_that_a_non_finite_setpoint_never_leaves(monkeypatch):
+    # unreachable today (inputs are sanitized); the guard holds whatever a change does
+    import safety.supervisor as mod
+    from safety.limits import Setpoint
+
+    sup = Supervisor(SafetyConfig())
+    real = mod.shape
+
+    def broken(target, prev, dt, **kw):
+        shaped = real(target, prev, dt, **kw)
+        return dataclasses.replace(shaped, setpoint=Setpoint(math.nan, 0.0, 0.0, 0.5))
+
+    monkeypatch.setattr(mod, "shape", broken)
+    out = sup.step(healthy(10.0, cmd_q_wxyz=quat_from_yaw(0.3)))  # no previous: level hover
+    hover = SafetyConfig().limits.hover_thrust_norm
+    assert np.allclose(out.q_wxyz, LEVEL) and out.thrust_norm == hover
+    monkeypatch.setattr(mod, "shape", real)
+    kept = sup.step(healthy(10.02, cmd_q_wxyz=quat_from_yaw(0.3), cmd_thrust_norm=0.55))
+    monkeypatch.setattr(mod, "shape", broken)
+    out = sup.step(healthy(10.04, cmd_q_wxyz=quat_from_yaw(0.3)))  # the previous one again
+    np.testing.assert_allclose(out.q_wxyz, kept.q_wxyz)
+    assert out.thrust_norm == kept.thrust_norm
