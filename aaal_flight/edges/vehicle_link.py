@@ -49,6 +49,7 @@ from aaal_flight.edges.vehicle_commands import (
 )
 from aaal_flight.edges.vehicle_config import PX4Params, VehicleLinkConfig, split_url
 from aaal_flight.edges.vehicle_telemetry import Telemetry, TelemetryStreams
+from mocap.base.tasks import reap
 
 __all__ = ["ATTITUDE_TARGET_IGNORE_RATES", "MAV_CMD_DO_FLIGHTTERMINATION", "MAV_RESULT_ACCEPTED",
            "PX4Params", "Telemetry", "VehicleLink", "VehicleLinkConfig", "VehicleLinkError",
@@ -150,11 +151,7 @@ class VehicleLink(TelemetryStreams, VehicleCommands):
         return None
 
     async def close(self) -> None:
-        for task in self._tasks:
-            task.cancel()
-        for task in self._tasks:
-            with contextlib.suppress(asyncio.CancelledError, Exception):
-                await task
+        await reap(self._tasks)  # each really ended (one cancel can be lost on 3.11)
         self._tasks.clear()
         if self._mavsdk is not None:
             with contextlib.suppress(Exception):

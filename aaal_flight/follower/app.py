@@ -48,6 +48,7 @@ from aaal_flight.log.writer import GROUND_COMMAND_TOPIC, FlightLog, new_flight_d
 from aaal_flight.loop.build import make_controller
 from aaal_flight.loop.tick import ClosedLoop, operator_of
 from mocap.base.frames import quat_from_yaw, yaw_of
+from mocap.base.tasks import reap
 from safety.actions import Operator
 from safety.preflight import PreflightInput, preflight
 from safety.supervisor import Supervisor
@@ -398,11 +399,7 @@ class FlightApp:
                         "PX4 land")
             with contextlib.suppress(Exception):
                 await bounded(self.link.land(), self.cfg.vehicle.command_timeout_s)
-        for task in self._tasks:
-            task.cancel()
-        for task in self._tasks:
-            with contextlib.suppress(asyncio.CancelledError, Exception):
-                await task
+        await reap(self._tasks)  # each really ended (one cancel can be lost on 3.11)
         with contextlib.suppress(Exception):
             await self.source.stop()
         for close in reversed(self._closers):

@@ -9,7 +9,6 @@ goes away (an operator who needs ``abort`` must not find the console dead after 
 from __future__ import annotations
 
 import asyncio
-import contextlib
 import json
 import math
 import random
@@ -23,6 +22,7 @@ import aiomqtt
 from aaal_flight.ground.config import GroundLinkConfig
 from aaal_flight.ground.reconnect import Backoff, refused_for_good
 from aaal_flight.ground.schema import SCHEMA_VERSION, CommandKind, command_payload, encode
+from mocap.base.tasks import reap
 
 ALIASES: dict[str, CommandKind] = {
     "start": CommandKind.START_LANDING, "start_landing": CommandKind.START_LANDING,
@@ -432,11 +432,7 @@ def _reason(exc: BaseException) -> str:
 
 async def _cancel(*tasks: asyncio.Task[Any]) -> None:
     """Cancel and reap tasks whose outcome no longer matters."""
-    for task in tasks:
-        task.cancel()
-    for task in tasks:
-        with contextlib.suppress(asyncio.CancelledError, aiomqtt.MqttError):
-            await task
+    await reap(tasks)  # a task may swallow one cancel (asyncio.wait_for on 3.11)
 
 
 async def stdin_lines() -> AsyncIterator[str]:

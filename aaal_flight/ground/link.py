@@ -13,7 +13,6 @@ Call every method from the thread of the event loop that runs ``run()``.
 from __future__ import annotations
 
 import asyncio
-import contextlib
 import dataclasses
 import logging
 import random
@@ -38,6 +37,7 @@ from aaal_flight.ground.schema import (
     telemetry_payload,
 )
 from aaal_flight.ground.validator import CommandValidator, GroundCommand, Verdict
+from mocap.base.tasks import reap
 
 log = logging.getLogger("aaal.ground")
 
@@ -216,11 +216,7 @@ class GroundLink:
             for task in done:
                 task.result()  # re-raise the MqttError that ended it
         finally:
-            for task in tasks:
-                task.cancel()
-            for task in tasks:
-                with contextlib.suppress(asyncio.CancelledError, aiomqtt.MqttError):
-                    await task
+            await reap(tasks)  # not cancel + await: a publish can swallow the cancel (3.11)
 
     async def _send(self, client: aiomqtt.Client) -> None:
         while True:
