@@ -5,7 +5,7 @@ from __future__ import annotations
 import asyncio
 import json
 
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 
 from aaal_flight.ground.link import GroundLink
@@ -26,6 +26,9 @@ malformed = (st.binary(max_size=200)
 @settings(max_examples=4, deadline=None,
           suppress_health_check=[*SPEED_CHECKS, HealthCheck.function_scoped_fixture])
 @given(payloads=st.lists(malformed, min_size=10, max_size=25))
+# a malformed command with the good one's seq, refused before it (found by hypothesis)
+@example(payloads=[json.dumps({"type": "command", "cmd": "hold", "seq": 1, "to": None,
+                               "session": OP}).encode(), *[b"x"] * 9])
 def test_that_generated_malformed_payloads_over_mqtt_are_all_refused(
         broker: Broker, payloads: list[bytes]) -> None:
     async def scenario() -> tuple[list[dict], list[int]]:
@@ -36,7 +39,10 @@ def test_that_generated_malformed_payloads_over_mqtt_are_all_refused(
                 await op.send(raw)
             # a good one after the storm
             await op.send(command_payload(1, "hold", session=OP, to=None))
-            await op.wait_for("ack", lambda d: d["seq"] == 1, timeout_s=10)
+            # its acceptance, not the first ack that says seq 1: a generated malformed command
+            # can carry seq 1 too, and its refusal came first (hypothesis found one)
+            await op.wait_for("ack", lambda d: d["seq"] == 1 and d["status"] == "accepted",
+                              timeout_s=10)
             return op.got["ack"], [c.seq for c in link.take_commands()]
 
     acks, taken = asyncio.run(scenario())
