@@ -27,16 +27,6 @@ def run(sup: Supervisor, clock: FakeClock, seconds: float, **changes):
     return out
 
 
-@pytest.fixture
-def sup() -> Supervisor:
-    return Supervisor(SafetyConfig())
-
-
-@pytest.fixture
-def clock() -> FakeClock:
-    return FakeClock()
-
-
 def test_that_a_healthy_hover_passes_unchanged(sup, clock):
     out = run(sup, clock, 0.5)
     assert out.action is Action.NONE and out.source == "controller" and out.triggers == ()

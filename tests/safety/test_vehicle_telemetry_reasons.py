@@ -14,22 +14,9 @@ import numpy as np
 import pytest
 
 from safety.actions import Action, Reason
-from safety.config import SafetyConfig
-from safety.supervisor import Supervisor
-from tests.safety.helpers import FakeClock
 from tests.safety.test_supervisor import run
 
 FLIPPED = np.array([math.cos(0.7), math.sin(0.7), 0.0, 0.0])  # 80° of roll
-
-
-@pytest.fixture
-def sup() -> Supervisor:
-    return Supervisor(SafetyConfig())
-
-
-@pytest.fixture
-def clock() -> FakeClock:
-    return FakeClock()
 
 
 def test_that_a_spoofed_tilt_on_a_hovering_vehicle_lands_and_never_kills(sup, clock):
