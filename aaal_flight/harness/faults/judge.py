@@ -43,6 +43,9 @@ def _app_observations(events: list[dict]) -> list[tuple[float, str]]:
     return out
 
 
+KILL_LOSS_S = 0.1  # what a SIGKILLed app's log may lack before the kill
+
+
 def check_log(log_dir: str, killed: bool, t_kill_s: float | None = None) -> list[str]:
     """Problems with a flight log: messages unreadable, ticks not up to the end, no summary, a
     file cut short though the app ended by itself (a SIGKILLed app: everything up to the
@@ -68,8 +71,15 @@ def check_log(log_dir: str, killed: bool, t_kill_s: float | None = None) -> list
         problems.append(f"{FLIGHT} cut short ({stats['cut']}) though the app was not killed")
     kinds = [e.get("kind") for e in events]
     if killed:
-        if t_kill_s is not None and ticks and t_kill_s - ticks[-1] > 0.1:
-            problems.append(f"last tick {t_kill_s - ticks[-1]:.3f} s before the kill")
+        # a SIGKILL loses the writer's last flush period (50 ms, log/writer.py) and what the
+        # loaded machine kept queued: KILL_LOSS_S from the kill is allowed, measured from the
+        # last tick or, when the kill came right at offboard entry, from the offboard event
+        t_offboard = next((float(e["t_s"]) for e in events if e.get("kind") == "offboard"),
+                          None)
+        last = ticks[-1] if ticks else t_offboard
+        if t_kill_s is not None and last is not None and t_kill_s - last > KILL_LOSS_S:
+            what = "last tick" if ticks else "offboard started, no ticks logged, and that"
+            problems.append(f"{what} {t_kill_s - last:.3f} s before the kill")
     else:
         if not kinds or kinds[-1] != "summary":
             problems.append("no summary event at the end")
@@ -82,7 +92,7 @@ def check_log(log_dir: str, killed: bool, t_kill_s: float | None = None) -> list
                      default=None)
         if ticks and t_last is not None and t_last - ticks[-1] > 0.1 and "offboard" in kinds:
             problems.append(f"ticks end {t_last - ticks[-1]:.2f} s before the last event")
-    if "offboard" in kinds and not ticks:
+    if "offboard" in kinds and not ticks and not (killed and t_kill_s is not None):
         problems.append("offboard started but no ticks logged")
     return problems
 

@@ -122,3 +122,14 @@ def test_that_a_killed_app_log_may_lose_only_a_cut_last_line(tmp_path):
                for p in check_log(str(tmp_path / "k"), killed=True, t_kill_s=3.0))
     # the app that ended by itself closed its log: a cut file is a problem then
     assert any("cut short" in p for p in check_log(str(tmp_path / "k"), killed=False))
+
+
+def test_that_a_kill_right_at_offboard_entry_may_leave_no_ticks(tmp_path):
+    # CI's sigkill-q0 row: the kill came on the first tick, inside the writer's flush period
+    ev = [{"t_s": 1.0, "kind": "offboard"}]
+    _write_log(tmp_path / "k", ev, [], cut_last=True)
+    assert check_log(str(tmp_path / "k"), killed=True, t_kill_s=1.03) == []
+    # ... but not a kill long after offboard started with nothing logged in between
+    assert any("no ticks logged" in p and "before the kill" in p
+               for p in check_log(str(tmp_path / "k"), killed=True, t_kill_s=2.0))
+    assert any("no ticks logged" in p for p in check_log(str(tmp_path / "k"), killed=False))
