@@ -76,6 +76,7 @@ class Reason(enum.Enum):
     THRUST_LIMITED = "commanded thrust limited"
     RATE_LIMITED = "commanded attitude, yaw or thrust rate limited"
     DESCENT_LIMITED = "descent too fast for the height: thrust raised"
+    LAND_CLEARING = "land: first clear of the carrier (PX4 lands straight down)"
 
     @property
     def message(self) -> str:

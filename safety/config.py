@@ -196,6 +196,12 @@ class FloorConfig:
     # (the simulator's landing criterion is the same 0.15 m)
     touchdown_offset_max_m: float = field(default=0.15, metadata=_pos(5.0))
     touchdown_closing_max_m_s: float = field(default=0.6, metadata=_pos(5.0))
+    # before PX4's vertical land: clear of the carrier's top by this much (the follower's own
+    # half-span, ~0.2 m for a small quad, and a margin), moving away from the pad at
+    # clear_speed_m_s relative to it, for at most clear_max_s (then PX4 lands where it is)
+    land_clearance_m: float = field(default=0.3, metadata=_b(0.0, 10.0))
+    clear_speed_m_s: float = field(default=0.5, metadata=_pos(5.0))
+    clear_max_s: float = field(default=5.0, metadata=_b(0.0, 60.0))
 
     def __post_init__(self) -> None:
         p = []

@@ -150,3 +150,39 @@ def touchdown_blocked(cfg: FloorConfig, p_enu_m: tuple[float, float, float],
     if abs(closing) > cfg.touchdown_closing_max_m_s:
         return f"closing at {closing:.2f} m/s"
     return None
+
+
+def clear_velocity(cfg: FloorConfig, p_enu_m: tuple[float, float, float],
+                   pad_p_enu_m: tuple[float, float, float] | None,
+                   pad_v_enu_m_s: tuple[float, float, float] | None
+                   ) -> tuple[float, float] | None:
+    """The horizontal velocity (world ENU) that takes the follower clear of the carrier before
+    PX4's land, or None when the land may go straight down from where the follower is.
+
+    PX4's LAND descends vertically. A follower within ``carrier_radius_m + land_clearance_m``
+    of the pad horizontally comes down on the carrier's top or its edge (``aaal faults``,
+    fence_push q = 0: held 0.59 m beside a hovering carrier, the operator's Ctrl-C, PX4 landed
+    it on the carrier's edge, an off-pad crash). It first moves away from the pad at
+    ``clear_speed_m_s`` relative to it (away from the pad's centre; straight over it, against
+    the pad's motion, or east when the pad is still). None when it is clear already, when it
+    is on the pad's touchdown envelope (over the pad within ``touchdown_offset_max_m``, at
+    most ``touchdown_height_max_m`` above it: the land sets it down on the pad), or when
+    nothing finite is known of the pad."""
+    if pad_p_enu_m is None or pad_v_enu_m_s is None \
+            or not math.isfinite(sum(p_enu_m) + sum(pad_p_enu_m) + sum(pad_v_enu_m_s)):
+        return None
+    dx, dy = p_enu_m[0] - pad_p_enu_m[0], p_enu_m[1] - pad_p_enu_m[1]
+    off = math.hypot(dx, dy)
+    if off >= cfg.carrier_radius_m + cfg.land_clearance_m:
+        return None
+    if off <= cfg.touchdown_offset_max_m \
+            and 0.0 <= p_enu_m[2] - pad_p_enu_m[2] <= cfg.touchdown_height_max_m:
+        return None
+    pvx, pvy = pad_v_enu_m_s[0], pad_v_enu_m_s[1]
+    if off > 1e-3:
+        ux, uy = dx / off, dy / off
+    elif math.hypot(pvx, pvy) > 0.1:
+        ux, uy = -pvx / math.hypot(pvx, pvy), -pvy / math.hypot(pvx, pvy)
+    else:
+        ux, uy = 1.0, 0.0
+    return pvx + cfg.clear_speed_m_s * ux, pvy + cfg.clear_speed_m_s * uy

@@ -77,7 +77,9 @@ class SupervisorOutput:
     action: Action
     q_wxyz: np.ndarray
     thrust_norm: float
-    source: str  # "controller", "hold", "land" or "kill": who made the command
+    # who made the command: "controller", "hold", "clear" (a land first clearing the carrier),
+    # "land" or "kill"
+    source: str
     triggers: tuple[Reason, ...]  # active this tick
     activated: tuple[Reason, ...]  # became active this tick
     cleared: tuple[Reason, ...]  # cleared this tick

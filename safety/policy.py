@@ -18,6 +18,7 @@ SHAPING_ACTIONS: dict[Reason, Action] = {
     Reason.THRUST_LIMITED: Action.LIMIT,
     Reason.RATE_LIMITED: Action.LIMIT,
     Reason.DESCENT_LIMITED: Action.LIMIT,
+    Reason.LAND_CLEARING: Action.LAND,  # the land's own first step
 }
 
 

@@ -99,6 +99,8 @@ class Supervisor:
         self._shaping_prev: tuple[Reason, ...] = ()
         self._fence_hold = False  # FENCE_PREDICTED active at the last tick
         self._floor_hold = False  # FLOOR_PREDICTED active at the last tick
+        self._t_clear: float | None = None  # LAND: when clearing the carrier started
+        self._clear_done = False  # LAND: clear (or given up), PX4 may land straight down
 
     @property
     def previous_setpoint(self) -> Setpoint | None:
@@ -180,6 +182,23 @@ class Supervisor:
         qm, _ = _unit_quat(_floats(inp.q_mocap_wxyz, 4))
         return qm is not None and attitude.tilt_of(*qm) > self._fail_tilt
 
+    def _clearing(self, t: float, action: Action, possible: bool,
+                  p: tuple[float, float, float], pad_p: tuple[float, ...] | None,
+                  pad_v: tuple[float, ...] | None) -> tuple[float, float] | None:
+        """LAND's first step: the velocity that clears the carrier (``floor.clear_velocity``)
+        until the follower is clear, for at most ``floor.clear_max_s``, and only where it is
+        ``possible`` (a finite state, not at q = 2, inside the fence); None once PX4 may land
+        straight down, latched as LAND is."""
+        if action is not Action.LAND or self._clear_done:
+            return None
+        if self._t_clear is None:
+            self._t_clear = t
+        v = None
+        if possible and t - self._t_clear <= self.cfg.floor.clear_max_s:
+            v = floor.clear_velocity(self.cfg.floor, p, pad_p, pad_v)  # type: ignore[arg-type]
+        self._clear_done = v is None
+        return v
+
     def prime(self, t_s: float, q_wxyz: object, thrust_norm: float) -> tuple[np.ndarray, float]:
         """A setpoint sent before the supervisor engages (the hover pre-stream that PX4 needs
         before offboard), through the static limits (tilt, thrust bounds; a garbage one becomes
@@ -235,9 +254,9 @@ class Supervisor:
         # started: TOUCHDOWN_BLOCKED below); the contact checks and the descent limit stop.
         touchdown = _float(inp.logic_q) == 2.0
         surface: floor.Surface | None = None
+        pad_p = _floats(inp.pad_p_enu_m, 3) if inp.pad_p_enu_m is not None else None
+        pad_v = _floats(inp.pad_v_enu_m_s, 3) if inp.pad_v_enu_m_s is not None else None
         if state_ok and not touchdown:
-            pad_p = _floats(inp.pad_p_enu_m, 3) if inp.pad_p_enu_m is not None else None
-            pad_v = _floats(inp.pad_v_enu_m_s, 3) if inp.pad_v_enu_m_s is not None else None
             surface = floor.surface_under(cfg.floor, (px, py, pz), (vx, vy, vz), pad_p, pad_v)
             acc = self._command_accel(inp)
             if floor.hold_needed(cfg.floor, surface, cfg.fallback.hold_k_v_per_s,
@@ -342,7 +361,9 @@ class Supervisor:
         self._floor_hold = Reason.FLOOR_PREDICTED in res.active
         action = res.action
 
-        # 6. the command to send
+        # 6. the command to send (a land first clears the carrier: PX4 lands straight down)
+        clear = self._clearing(t, action, state_ok and not touchdown and not fence.violation,
+                               (px, py, pz), pad_p, pad_v)
         prev = self._prev
         yaw = prev.yaw if prev is not None else (
             follower_yaw if math.isfinite(follower_yaw) else 0.0)
@@ -358,9 +379,13 @@ class Supervisor:
                 source = "land" if action is Action.LAND else "hold"
                 vs = math.sqrt(vx * vx + vy * vy + vz * vz) if state_ok else math.nan
                 k = _V_CAP_M_S / vs if vs > _V_CAP_M_S else 1.0
-                target = brake(vx * k, vy * k, vz * k,
+                cvx, cvy = (0.0, 0.0) if clear is None else clear
+                if clear is not None:  # to the clearing velocity, at the follower's height
+                    source = "clear"
+                    shaping.append(Reason.LAND_CLEARING)
+                target = brake(vx * k - cvx, vy * k - cvy, vz * k,
                                vz_ref_m_s=(-cfg.fallback.land_descent_m_s
-                                           if action is Action.LAND else 0.0),
+                                           if source == "land" else 0.0),
                                k_v_per_s=cfg.fallback.hold_k_v_per_s,
                                tilt_max_rad=self._hold_tilt,
                                hover_thrust_norm=lim.hover_thrust_norm, yaw_rad=yaw)

@@ -152,7 +152,7 @@ class ClosedLoop:
             signal_abort=inp.signal_abort))
         self._last_action = out.action
         setpoint = None
-        if out.action < Action.LAND:
+        if out.action < Action.LAND or out.source == "clear":  # a land clears the carrier first
             setpoint = Setpoint(t, out.q_wxyz, out.thrust_norm)
             # what was really sent: the controller's command shaped (anti-windup input), or
             # replaced — a hold, or the touchdown's set-down — which freezes the compensators
