@@ -86,7 +86,3 @@ def check(cfg: FenceConfig, x: float, y: float, z: float, vx: float, vy: float,
     # `not (d >= 0)` so that NaN counts as a breach.
     return FenceStatus(d, dp, conflict=not (dp >= cfg.margin_m), violation=not (d >= 0.0))
 
-
-def contains(cfg: FenceConfig, x: float, y: float, z: float, margin_m: float = 0.0) -> bool:
-    """True when the point is inside the fence by at least ``margin_m``."""
-    return inside_m(cfg, x, y, z) >= margin_m

@@ -16,6 +16,9 @@ from tests.conftest import examples
 
 BOX = FenceConfig()  # x, y in [-3, 3], z in [-0.5, 4], margin 0.3
 CYL = FenceConfig(shape="cylinder", center_x_m=1.0, radius_m=2.0)
+# every face at its own distance from the origin, so that each face is the nearest somewhere
+BOX2 = FenceConfig(x_min_m=-1.0, x_max_m=5.0, y_min_m=-2.0, y_max_m=4.0)
+CYL2 = FenceConfig(shape="cylinder", center_x_m=1.0, center_y_m=-1.0, radius_m=2.0)
 
 
 @pytest.mark.parametrize("cfg, p, d", [
@@ -26,6 +29,14 @@ CYL = FenceConfig(shape="cylinder", center_x_m=1.0, radius_m=2.0)
     (CYL, (1.0, 0.0, 1.0), 1.5),
     (CYL, (2.0, 0.0, 2.0), 1.0),
     (CYL, (4.0, 0.0, 2.0), -1.0),
+    (BOX, (2.5, 2.5, 2.0), 0.5),  # a corner: the box, not the circle through its faces
+    (BOX2, (-0.9, 1.0, 2.0), 0.1),
+    (BOX2, (4.6, 1.0, 2.0), 0.4),
+    (BOX2, (2.0, -1.7, 2.0), 0.3),
+    (BOX2, (2.0, 3.8, 2.0), 0.2),
+    (BOX2, (2.0, 1.0, -0.4), 0.1),
+    (CYL2, (1.0, 0.5, 2.0), 0.5),
+    (CYL2, (2.2, -2.6, 2.0), 0.0),
 ])
 def test_that_the_signed_distance_is_to_the_nearest_face(cfg, p, d):
     assert geofence.inside_m(cfg, *p) == pytest.approx(d)
@@ -36,10 +47,26 @@ def test_that_a_non_finite_point_is_a_breach():
     assert st_.violation and st_.conflict
 
 
+@pytest.mark.parametrize("p", [(0.0, 0.0, math.nan), (0.0, math.inf, 1.0), (math.nan, 0.0, 1.0)])
+def test_that_the_distance_of_a_non_finite_point_is_nan(p):
+    # min() with a NaN keeps whichever comes first: a NaN height alone must not give a
+    # finite distance from the walls
+    assert math.isnan(geofence.inside_m(BOX, *p))
+
+
 def test_that_the_prediction_adds_lookahead_and_braking_distance():
     cfg = FenceConfig(lookahead_s=0.5, brake_accel_m_s2=2.0)
     x, y, z = geofence.predicted_point(cfg, 0.0, 0.0, 1.0, 2.0, 0.0, 0.0)
     assert (x, y, z) == pytest.approx((2.0 * 0.5 + 4.0 / 4.0, 0.0, 1.0))
+
+
+def test_that_the_prediction_moves_along_the_velocity_in_three_dimensions():
+    cfg = FenceConfig(lookahead_s=0.5, brake_accel_m_s2=4.0)
+    v = (0.6, 1.2, -1.8)
+    speed = math.sqrt(sum(c * c for c in v))
+    k = 0.5 + speed * speed / (2.0 * 4.0) / speed  # lookahead + braking distance / speed
+    p = geofence.predicted_point(cfg, 0.5, -1.0, 2.0, *v)
+    assert p == pytest.approx((0.5 + v[0] * k, -1.0 + v[1] * k, 2.0 + v[2] * k))
 
 
 def test_that_moving_away_from_a_wall_is_no_conflict():
