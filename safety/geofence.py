@@ -48,18 +48,30 @@ def braking_distance_m(cfg: FenceConfig, speed_m_s: float,
 
 
 def predicted_point(cfg: FenceConfig, x: float, y: float, z: float, vx: float, vy: float,
-                    vz: float, k_v_per_s: float | None = None) -> tuple[float, float, float]:
-    """Where the follower would stop: p + v·lookahead + v̂·d_brake(|v|) (world ENU, m).
+                    vz: float, k_v_per_s: float | None = None,
+                    a_enu_m_s2: tuple[float, float, float] = (0.0, 0.0, 0.0)
+                    ) -> tuple[float, float, float]:
+    """Where the follower would stop (world ENU, m): flying on for the lookahead (the reaction:
+    ticks, link latency, the attitude coming round) under ``a_enu_m_s2``, then braking over
+    :func:`braking_distance_m` (the hold law's when ``k_v_per_s`` is given) along the velocity
+    it has then: p₁ = p + v·T + a·T²/2, v₁ = v + a·T, stop = p₁ + v̂₁·d_brake(|v₁|).
 
-    The lookahead covers the reaction time (ticks, link latency); the braking distance is
-    :func:`braking_distance_m` (the hold law's when ``k_v_per_s`` is given).
+    ``a_enu_m_s2`` is the acceleration of the setpoint flown now (zero: at constant speed, as
+    before). At constant speed the prediction came late for a follower accelerating at 40°
+    of tilt toward the fence: its speed still grew from 2.6 to 3.4 m/s after the hold began,
+    and it breached (``aaal faults``, fence_push q = 1); the floor's check counts the same
+    reaction (``safety.floor.contact_predicted``).
     """
-    speed = math.sqrt(vx * vx + vy * vy + vz * vz)
+    t = cfg.lookahead_s
+    ax, ay, az = a_enu_m_s2
+    x1, y1, z1 = x + vx * t + 0.5 * ax * t * t, y + vy * t + 0.5 * ay * t * t, \
+        z + vz * t + 0.5 * az * t * t
+    vx1, vy1, vz1 = vx + ax * t, vy + ay * t, vz + az * t
+    speed = math.sqrt(vx1 * vx1 + vy1 * vy1 + vz1 * vz1)
     if not speed > 0.0:
-        k = cfg.lookahead_s  # at rest (or NaN: the NaN propagates through x + vx·k)
-    else:
-        k = cfg.lookahead_s + braking_distance_m(cfg, speed, k_v_per_s) / speed
-    return x + vx * k, y + vy * k, z + vz * k
+        return x1, y1, z1  # at rest (or NaN: the NaN propagates)
+    k = braking_distance_m(cfg, speed, k_v_per_s) / speed
+    return x1 + vx1 * k, y1 + vy1 * k, z1 + vz1 * k
 
 
 @dataclass(frozen=True)
@@ -73,16 +85,19 @@ class FenceStatus:
 
 
 def check(cfg: FenceConfig, x: float, y: float, z: float, vx: float, vy: float,
-          vz: float, k_v_per_s: float | None = None) -> FenceStatus:
+          vz: float, k_v_per_s: float | None = None,
+          a_enu_m_s2: tuple[float, float, float] = (0.0, 0.0, 0.0)) -> FenceStatus:
     """Conflict and violation of the fence for a follower at p with velocity v (ENU);
-    ``k_v_per_s``: the hold law's gain, for its braking distance.
+    ``k_v_per_s``: the hold law's gain, for its braking distance; ``a_enu_m_s2``: the
+    acceleration it flies during the reaction (:func:`predicted_point`).
 
     The predicted check (conflict) looks at the walls and the ceiling, not the floor: a
     descent toward a pad is the landing itself, and a pad near the ground put the predicted
     stop point of every landing below the floor's margin (a carrier standing on the floor was
     never landed on). The floor still counts for the actual breach."""
     d = inside_m(cfg, x, y, z)
-    dp = inside_m(cfg, *predicted_point(cfg, x, y, z, vx, vy, vz, k_v_per_s), floor=False)
+    dp = inside_m(cfg, *predicted_point(cfg, x, y, z, vx, vy, vz, k_v_per_s, a_enu_m_s2),
+                  floor=False)
     # `not (d >= 0)` so that NaN counts as a breach.
     return FenceStatus(d, dp, conflict=not (dp >= cfg.margin_m), violation=not (d >= 0.0))
 

@@ -124,20 +124,10 @@ class Supervisor:
                      yaw_rate_rad_s=self._yaw_rate,
                      thrust_rate_per_s=lim.thrust_rate_max_per_s)
 
-    def _setpoint_az(self) -> float:
-        """The vertical acceleration (ENU, up) of the last emitted setpoint, the one the
-        vehicle is flying now, through the hover-thrust model (0 before the first)."""
-        sp = self._prev
-        if sp is None:
-            return 0.0
-        tilt = math.hypot(sp.tx, sp.ty)
-        return sp.thrust / self.cfg.limits.hover_thrust_norm * 9.81 * math.cos(tilt) - 9.81
-
-    def _command_accel(self, inp: SupervisorInput) -> tuple[float, float, float] | None:
-        """The controller's command as an acceleration (world ENU): thrust·(R e3) − g e3
-        through the hover-thrust model; None for a garbage command."""
-        q, _ = _unit_quat(_floats(inp.cmd_q_wxyz, 4))
-        thrust = _float(inp.cmd_thrust_norm)
+    def _accel(self, q: tuple[float, float, float, float] | None, thrust: float
+               ) -> tuple[float, float, float] | None:
+        """A command as an acceleration (world ENU): thrust·(R e3) − g e3 through the
+        hover-thrust model; None for a garbage one."""
         if q is None or not math.isfinite(thrust):
             return None
         w, x, y, z = q
@@ -145,6 +135,20 @@ class Supervisor:
         a = thrust / self.cfg.limits.hover_thrust_norm * g
         return (a * 2.0 * (x * z + w * y), a * 2.0 * (y * z - w * x),
                 a * (1.0 - 2.0 * (x * x + y * y)) - g)
+
+    def _setpoint_accel(self) -> tuple[float, float, float]:
+        """The acceleration of the last emitted setpoint, the one the vehicle is flying now
+        (zero before the first)."""
+        sp = self._prev
+        if sp is None:
+            return (0.0, 0.0, 0.0)
+        a = self._accel(attitude.compose(sp.tx, sp.ty, sp.yaw), sp.thrust)
+        return (0.0, 0.0, 0.0) if a is None else a
+
+    def _command_accel(self, inp: SupervisorInput) -> tuple[float, float, float] | None:
+        """The controller's command as an acceleration (None for a garbage command)."""
+        q, _ = _unit_quat(_floats(inp.cmd_q_wxyz, 4))
+        return self._accel(q, _float(inp.cmd_thrust_norm))
 
     def _release_would_breach(self, inp: SupervisorInput, px: float, py: float, pz: float,
                               vx: float, vy: float, vz: float) -> bool:
@@ -247,8 +251,9 @@ class Supervisor:
         vx, vy, vz = _floats(inp.v_enu_m_s, 3)
         qf, _ = _unit_quat(_floats(inp.q_wxyz, 4))
         state_ok = qf is not None and math.isfinite(px + py + pz + vx + vy + vz)
+        a_now = self._setpoint_accel()  # flown on during the reaction, fence and floor
         fence = geofence.check(cfg.fence, px, py, pz, vx, vy, vz,
-                               k_v_per_s=cfg.fallback.hold_k_v_per_s)
+                               k_v_per_s=cfg.fallback.hold_k_v_per_s, a_enu_m_s2=a_now)
         follower_yaw = math.nan
         # At q = 2 the set-down is committed (it is meant to touch the pad, checked before it
         # started: TOUCHDOWN_BLOCKED below); the contact checks and the descent limit stop.
@@ -260,7 +265,7 @@ class Supervisor:
             surface = floor.surface_under(cfg.floor, (px, py, pz), (vx, vy, vz), pad_p, pad_v)
             acc = self._command_accel(inp)
             if floor.hold_needed(cfg.floor, surface, cfg.fallback.hold_k_v_per_s,
-                                 az_now_m_s2=self._setpoint_az(), holding=self._floor_hold,
+                                 az_now_m_s2=a_now[2], holding=self._floor_hold,
                                  az_cmd_m_s2=None if acc is None else acc[2]):
                 conds.add(Reason.FLOOR_PREDICTED)
         if inp.touchdown_blocked is not None:

@@ -376,18 +376,19 @@ def test_that_a_hold_keeps_the_yaw_of_the_last_setpoint(sup, clock):
     assert 2 * math.atan2(out.q_wxyz[3], out.q_wxyz[0]) == pytest.approx(0.5, abs=1e-9)
 
 
-def test_that_the_flown_vertical_acceleration_is_the_last_setpoint_s(sup, clock):
-    # what the floor check takes as the vehicle's vertical acceleration now: the emitted
-    # setpoint's thrust along R e3, up, minus g (hover thrust ↔ g)
-    assert sup._setpoint_az() == 0.0  # nothing emitted yet
+def test_that_the_flown_acceleration_is_the_last_setpoint_s(sup, clock):
+    # what the fence and floor checks take as the vehicle's acceleration now: the emitted
+    # setpoint's thrust along R e3, minus g e3 (hover thrust ↔ g)
+    assert sup._setpoint_accel() == (0.0, 0.0, 0.0)  # nothing emitted yet
     s = math.sin(0.15) / math.sqrt(2.0)  # 17° about a diagonal axis: both tilt components
     cmd = quat_multiply(np.array([math.cos(0.15), s, -s, 0.0]), quat_from_yaw(0.4))
     for thrust in (0.62, 0.41):
         out = run(sup, clock, 1.0, cmd_q_wxyz=cmd, cmd_thrust_norm=thrust)
         hover = SafetyConfig().limits.hover_thrust_norm
-        want = out.thrust_norm / hover * 9.81 * quat_to_rotmat(out.q_wxyz)[2, 2] - 9.81
+        want = out.thrust_norm / hover * 9.81 * quat_to_rotmat(out.q_wxyz)[:, 2]
+        want[2] -= 9.81
         assert out.thrust_norm == pytest.approx(thrust)
-        assert sup._setpoint_az() == pytest.approx(want, rel=1e-9, abs=1e-12)
+        assert sup._setpoint_accel() == pytest.approx(tuple(want), rel=1e-9, abs=1e-12)
 
 
 def test_that_a_first_tick_without_a_valid_time_lands():
