@@ -91,6 +91,13 @@ def test_that_decompose_then_compose_gives_the_same_rotation(q):
 
 
 @settings(max_examples=examples(300), deadline=None)
+@given(unit_q, st.floats(0.05, 20.0))
+def test_that_the_tilt_of_a_quaternion_does_not_depend_on_its_norm(q, scale):
+    # tilt_of takes "a quaternion of any non-zero norm"
+    assert attitude.tilt_of(*(scale * q)) == pytest.approx(tilt_rad(q), abs=1e-7)
+
+
+@settings(max_examples=examples(300), deadline=None)
 @given(st.floats(-math.pi, math.pi), st.floats(-3, 3), st.floats(-3, 3))
 def test_that_the_twist_is_the_yaw_applied_before_the_swing(yaw, tx, ty):
     q = np.array(attitude.compose(tx, ty, yaw))
