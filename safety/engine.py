@@ -56,13 +56,12 @@ class EngineResult:
 
 
 class _TriggerState:
-    __slots__ = ("active", "true_since_s", "false_since_s", "activated_s")
+    __slots__ = ("active", "true_since_s", "false_since_s")
 
     def __init__(self) -> None:
         self.active = False
         self.true_since_s: float | None = None
         self.false_since_s: float | None = None
-        self.activated_s: float | None = None
 
 
 class Engine:
@@ -96,7 +95,6 @@ class Engine:
                     st.true_since_s = t_s
                 if not st.active and t_s - st.true_since_s >= rule.activate_after_s:
                     st.active = True
-                    st.activated_s = t_s
                     activated.append(key)
             else:
                 st.true_since_s = None
