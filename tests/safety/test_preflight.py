@@ -51,3 +51,41 @@ def test_that_all_failures_are_listed_at_once():
     assert {f.check for f in failures} == {Check.LINK_HEALTHY, Check.BATTERY,
                                            Check.ESTIMATOR_CONVERGED}
     assert all(str(f).startswith(f.check.name + ": ") for f in failures)
+
+
+@pytest.mark.parametrize("start", [np.array([[0.0, -1.0, 0.0]]), [[0.0], [-1.0], [0.0]],
+                                   [0, -1, 0]])
+def test_that_a_start_of_any_3_element_shape_is_taken(start):
+    assert preflight(CFG, good(start_enu_m=start)) == []
+
+
+@pytest.mark.parametrize("changes, check", [
+    ({"start_enu_m": [0.0, None, 0.0]}, Check.START_IN_FENCE),
+    ({"carrier_path_enu_m": [[0.0, 0.0, 1.0], [None, 0.0, 1.0]]},
+     Check.CARRIER_PATH_IN_FENCE),
+    ({"carrier_path_enu_m": np.array([0.0, 0.0, 1.0])}, Check.CARRIER_PATH_IN_FENCE),
+    ({"carrier_path_enu_m": np.zeros((4, 2))}, Check.CARRIER_PATH_IN_FENCE),
+])
+def test_that_a_malformed_position_is_refused_not_a_crash(changes, check):
+    # a missing coordinate is NaN (refused), a path of the wrong shape is named as such
+    assert [f.check for f in preflight(CFG, good(**changes))] == [check]
+
+
+def test_that_the_explanation_gives_the_position_in_millimetres():
+    failures = preflight(CFG, good(start_enu_m=np.array([2.91234, 0.0, 1.0])))
+    assert "start [2.912, 0.0, 1.0] is 0.088 m inside" in failures[0].explanation
+    path = CIRCLE.copy()
+    path[7] = [0.0, 3.01234, 1.0]
+    failures = preflight(CFG, good(carrier_path_enu_m=path))
+    assert "point 7 [0.0, 3.012, 1.0] is -0.012 m inside" in failures[0].explanation
+
+
+def test_that_without_the_vehicles_hover_thrust_the_configs_is_checked():
+    assert preflight(CFG, good(vehicle_hover_thrust_norm=None)) == []
+
+
+@pytest.mark.parametrize("hover", [0.0, 1.0, 1.5, -0.2, math.nan, math.inf])
+def test_that_a_hover_thrust_outside_the_open_unit_interval_is_refused(hover):
+    failures = preflight(CFG, good(vehicle_hover_thrust_norm=hover))
+    assert [(f.check, f.explanation) for f in failures] == [
+        (Check.LIMITS_CONSISTENT, f"vehicle hover thrust {hover!r} is not in (0, 1)")]
