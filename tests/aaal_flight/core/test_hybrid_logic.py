@@ -69,3 +69,24 @@ def test_that_a_follower_under_the_pad_never_approaches_or_lands():
     assert next_mode(SYNC, under, CFG) == SYNC  # C_1 needs e_p3 ≥ h_a
     assert next_mode(APPROACH, under, CFG) == SYNC  # not LANDED: back to synchronization
     assert next_mode(APPROACH, np.array([0.0, 0.0, -0.03]), CFG) == LANDED  # on the pad
+
+
+# every bound a binary fraction, so that a planar error or a gap can sit on it exactly
+EXACT = LogicConfig(r_m_m=0.5, delta_m=0.25, h_a_m=0.25, below_tolerance_m=0.125)
+
+
+@pytest.mark.parametrize("q, e_p, expected", [
+    (SYNC, [0.375, 0.0, 0.25], APPROACH),     # C_1 closed: ρ = r_in and e_p3 = h_a
+    (APPROACH, [0.625, 0.0, 1.0], SYNC),      # ρ = r_out: drifted off
+    (APPROACH, [0.0, 0.0, -0.125], LANDED),   # at the below-tolerance: still on the pad
+    (APPROACH, [0.0, 0.0, 0.25], APPROACH),   # e_p3 = h_a: not yet touching (e_p3 < h_a)
+    (APPROACH, [0.5, 0.0, 0.125], LANDED),    # ρ = r_m counts as over the pad
+])
+def test_that_the_sets_are_closed_or_open_as_the_docstring_says(q, e_p, expected):
+    assert next_mode(q, np.array(e_p), EXACT) == expected
+
+
+def test_that_a_hysteresis_of_twice_the_radius_is_refused_with_the_bound():
+    # Δ = 2 r_m puts r_in at 0: the approach could never start
+    with pytest.raises(ValueError, match=r"must be below 2·r_m_m \(0\.5\)"):
+        LogicConfig(r_m_m=0.25, delta_m=0.5)
