@@ -69,3 +69,51 @@ def test_that_the_jacobian_is_right_inside_the_funnel(rho, ang, z):
 def test_that_the_approach_never_climbs_into_the_pad_from_below():
     g, jac = gamma_q(1, np.array([0.0, 0.0, -0.6]), CFG, R_IN)
     assert g[2] == 0.0 and np.all(jac[2] == 0.0)
+
+
+def _gamma_reference(q, e):
+    """γ_q written from the module docstring (no Jacobian, no shared code)."""
+    def sat_norm(v, v_max):
+        n = np.linalg.norm(v)
+        return v if n <= v_max else v * (v_max / n)
+
+    planar = sat_norm(CFG.k_h_per_s * e[:2], CFG.v_sync_max_m_s if q == 0
+                      else CFG.v_approach_max_m_s)
+    if q == 0:
+        g3 = np.clip(CFG.k_z_per_s * (e[2] - CFG.h_sync_m), -CFG.w_sync_max_m_s,
+                     CFG.w_sync_max_m_s)
+    else:
+        r_f = CFG.r_touch_m + (R_IN - CFG.r_touch_m) * np.clip(e[2] / CFG.h_funnel_m, 0, 1)
+        s = np.clip(2.0 * (1.0 - np.linalg.norm(e[:2]) / r_f), 0.0, 1.0)
+        w = np.clip(CFG.k_z_per_s * (e[2] + CFG.h_aim_m), -CFG.w_descent_max_m_s,
+                    CFG.w_descent_max_m_s)
+        g3 = s * max(w, 0.0)  # the approach never climbs
+    return np.array([planar[0], planar[1], g3])
+
+
+# a deterministic grid through the funnel (its band r_f/2 < ρ < r_f, above and below h_funnel,
+# below the pad) and out to the planar saturation of both modes
+GRID = [np.array([rho * np.cos(a), rho * np.sin(a), z])
+        for rho in (0.0, 0.05, 0.08, 0.1, 0.13, 0.17, 0.2, 0.23, 0.3, 1.0, 2.5)
+        for a in (0.3, 2.0, -2.5)
+        for z in (-0.5, -0.2, -0.1, -0.05, 0.0, 0.1, 0.3, 0.6, 0.79, 1.0, 1.3, 2.0)]
+
+
+def test_that_gamma_is_the_docstrings_law_on_a_grid():
+    for q in (0, 1, 2):  # q = 2 is treated as q = 1
+        for e in GRID:
+            assert np.allclose(gamma_q(q, e, CFG, R_IN)[0], _gamma_reference(min(q, 1), e),
+                               atol=1e-12), (q, e)
+
+
+def test_that_the_jacobian_matches_finite_differences_on_the_grid():
+    checked = 0
+    for q in (0, 1):
+        for e in GRID:
+            num = _num_jac(q, e)
+            if not all(np.allclose(num, _num_jac(q, e + 1e-4 * d), atol=0.05)
+                       for d in (np.ones(3), -np.ones(3), np.array([1.0, -1.0, 0.5]))):
+                continue  # next to a kink
+            checked += 1
+            assert np.allclose(gamma_q(q, e, CFG, R_IN)[1], num, atol=1e-4), (q, e)
+    assert checked > 0.7 * 2 * len(GRID)
