@@ -82,7 +82,7 @@ MODULE_TESTS = {
     "aaal_flight/core/hybrid_logic.py": (f"{_C}test_hybrid_logic.py",),
     "aaal_flight/core/lead.py": (f"{_C}test_lead.py", f"{_C}test_controller.py"),
     "aaal_flight/core/controller.py": (f"{_C}test_controller.py", f"{_C}test_visibility.py"),
-    "aaal_flight/core/compensators.py": (f"{_C}test_controller.py",),
+    "aaal_flight/core/compensators.py": (f"{_C}test_compensators.py", f"{_C}test_controller.py"),
     "aaal_flight/core/velocity_layer.py": (f"{_C}test_controller.py", f"{_C}test_anti_windup.py",
                                            f"{_C}test_shc.py", f"{_C}test_po_properties.py",
                                            f"{_C}test_projection_po.py"),

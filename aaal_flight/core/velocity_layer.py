@@ -31,7 +31,6 @@ class VelocityLayer:
     """γ_v of eq. (18) with its gains K_v (1/s) and saturation levels σ_M (m/s²), per axis."""
 
     def __init__(self, cfg: VelocityLayerConfig) -> None:
-        self.cfg = cfg
         self.k_v_per_s = np.array(cfg.k_v_per_s, dtype=float)
         self.sat_m_s2 = np.array(cfg.sat_m_s2, dtype=float)
 
