@@ -5,8 +5,10 @@ import math
 import numpy as np
 import pytest
 
+from aaal_flight.core.attitude_planner import G_M_S2, plan_attitude
 from aaal_flight.core.config import CompensatorConfig, ControllerConfig, EstimatorConfig
 from aaal_flight.core.types import FollowerState, TargetMeasurement
+from aaal_flight.core.visibility import AcquisitionConfig, orbit_centre, watch_reference
 from aaal_flight.loop.build import make_controller
 from mocap.base.frames import quat_to_rotmat, tilt_rad
 from mocap.base.tomlconf import ConfigError, build
@@ -186,3 +188,76 @@ def test_that_a_long_override_resets_the_compensator():
         ctl.step(FollowerState(t, np.array([-1.0, 0.0, 1.0]), np.zeros(3), q0))
         ctl.applied(q0, 0.5, overridden=True)
     assert np.linalg.norm(ctl.compensator.estimate(np.zeros(3))) == 0.0
+
+
+@pytest.mark.parametrize("yaw", [0.0, 0.7])
+def test_that_without_a_target_the_hover_and_the_record_say_so(yaw):
+    # before the first carrier measurement: level at hover thrust on the follower's heading,
+    # and a record whose errors are unknown (NaN), not zero
+    cfg = ControllerConfig(compensator=CompensatorConfig(kind="shc"),
+                           estimator=EstimatorConfig(kind="ideal"))
+    ctl = make_controller(cfg)
+    q0 = np.array([math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2)])
+    g_e3 = np.array([0.0, 0.0, G_M_S2])
+    cmd, rec = ctl.step(FollowerState(1.25, np.zeros(3), np.zeros(3), q0))
+    q_hover, thrust_n, thrust_norm = plan_attitude(g_e3, yaw, cfg.vehicle)
+    assert cmd.t_s == 1.25 and cmd.landed is False
+    assert np.allclose(cmd.q_wxyz, q_hover) and np.isclose(cmd.q_wxyz @ q0, 1.0)
+    assert cmd.thrust_norm == thrust_norm and cmd.thrust_n == thrust_n
+    assert rec.t_s == 1.25 and rec.q == 0
+    for v in (rec.e_p, rec.e_v, rec.u_v, rec.gamma_q, rec.target.p_enu_m,
+              rec.target.v_enu_m_s):
+        assert v.shape == (3,) and np.all(np.isnan(v))
+    assert rec.u_a.tolist() == g_e3.tolist() and rec.u_a_wanted.tolist() == g_e3.tolist()
+    assert rec.a_d_hat.tolist() == [0.0] * 3 and rec.target.a_enu_m_s2.tolist() == [0.0] * 3
+    assert rec.target.t_s == 1.25
+    state = ctl.compensator.state()
+    assert rec.compensator.keys() == state.keys()
+    assert all(np.array_equal(rec.compensator[k], state[k]) for k in state)
+
+
+def _watching(aim: str, estimator: str, omega_min_rad_s: float = 0.3):
+    """A follower held 2 m above a carrier circling at 1 rad/s on a 1 m circle, the controller
+    in its watch phase (it never ends here) for 3 s of measurements at 100 Hz."""
+    cfg = ControllerConfig(compensator=CompensatorConfig(kind="shc"),
+                           estimator=EstimatorConfig(kind=estimator),
+                           acquisition=AcquisitionConfig(enabled=True, aim=aim,
+                                                         watch_min_s=100.0,
+                                                         watch_max_s=100.0,
+                                                         omega_min_rad_s=omega_min_rad_s))
+    ctl = make_controller(cfg)
+    car = Carrier(CarrierConfig(kind="circle", radius_m=1.0, omega_rad_s=1.0, ramp_s=0.0))
+    p_f, v_f = np.array([0.5, 0.5, 3.0]), np.array([0.2, -0.1, 0.0])
+    for k in range(300):
+        s = car.sample(0.01 * k)
+        ctl.measure(TargetMeasurement(0.01 * k, s.p_enu_m, s.v_enu_m_s))
+        cmd, rec = ctl.step(FollowerState(0.01 * k, p_f, v_f, np.array([1.0, 0, 0, 0])))
+    return ctl, rec, p_f, v_f
+
+
+def test_that_the_watch_phase_aims_at_the_orbit_centre_once_the_turn_rate_is_known():
+    ctl, rec, p_f, v_f = _watching("orbit_centre", "harmonic")
+    w = ctl.estimator.omega_rad_s
+    assert w == pytest.approx(1.0, abs=0.1)
+    tg, acq = rec.target, ctl.cfg.acquisition
+    centre = orbit_centre(tg.p_enu_m, tg.a_enu_m_s2, w)
+    assert np.hypot(centre[0], centre[1]) < 0.2  # the carrier's circle is about the origin
+    u_v, du = watch_reference(p_f, v_f, tg.p_enu_m, tg.v_enu_m_s, centre, np.zeros(3), acq,
+                              ctl.cfg.position.k_z_per_s)
+    assert np.allclose(rec.u_v, u_v)
+    # the aim point stands still: its velocity enters du (u_a = g e3 + du − γ_v(e_v))
+    assert np.allclose(rec.u_a_wanted - [0.0, 0.0, G_M_S2] + ctl.gamma_v(rec.e_v), du)
+
+
+@pytest.mark.parametrize("aim, estimator, omega_min", [
+    ("pad", "harmonic", 0.3),  # aimed at the pad by config
+    ("orbit_centre", "harmonic", 5.0),  # a turn rate below omega_min: no centre to aim at
+    ("orbit_centre", "ideal", 0.3),  # an estimator with no turn rate
+])
+def test_that_the_watch_phase_aims_at_the_pad_otherwise(aim, estimator, omega_min):
+    ctl, rec, p_f, v_f = _watching(aim, estimator, omega_min)
+    tg = rec.target
+    u_v, du = watch_reference(p_f, v_f, tg.p_enu_m, tg.v_enu_m_s, tg.p_enu_m, tg.v_enu_m_s,
+                              ctl.cfg.acquisition, ctl.cfg.position.k_z_per_s)
+    assert np.allclose(rec.u_v, u_v)
+    assert np.allclose(rec.u_a_wanted - [0.0, 0.0, G_M_S2] + ctl.gamma_v(rec.e_v), du)
