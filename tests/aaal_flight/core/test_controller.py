@@ -5,9 +5,11 @@ import math
 import numpy as np
 import pytest
 
-from aaal_flight.core.attitude_planner import G_M_S2, plan_attitude
+from aaal_flight.core.attitude_planner import G_M_S2, limit_acceleration, plan_attitude
 from aaal_flight.core.config import CompensatorConfig, ControllerConfig, EstimatorConfig
+from aaal_flight.core.position_layer import gamma_q
 from aaal_flight.core.types import FollowerState, TargetMeasurement
+from aaal_flight.core.velocity_layer import VelocityLayerConfig
 from aaal_flight.core.visibility import AcquisitionConfig, orbit_centre, watch_reference
 from aaal_flight.loop.build import make_controller
 from mocap.base.frames import quat_to_rotmat, tilt_rad
@@ -261,3 +263,146 @@ def test_that_the_watch_phase_aims_at_the_pad_otherwise(aim, estimator, omega_mi
                               ctl.cfg.acquisition, ctl.cfg.position.k_z_per_s)
     assert np.allclose(rec.u_v, u_v)
     assert np.allclose(rec.u_a_wanted - [0.0, 0.0, G_M_S2] + ctl.gamma_v(rec.e_v), du)
+
+
+def _law_step(ctl, t, p_f, v_f, q_f=(1.0, 0.0, 0.0, 0.0), **kw):
+    """One controller step and eq. (18) recomputed from its public parts (the controllers here
+    fly without the phase lead, test_lead.py's)."""
+    cmd, rec = ctl.step(FollowerState(t, np.asarray(p_f, float), np.asarray(v_f, float),
+                                      np.asarray(q_f, float)), **kw)
+    cfg, tg = ctl.cfg, rec.target
+    e_p = np.asarray(p_f, float) - tg.p_enu_m
+    gam, d_gam = gamma_q(rec.q, e_p, cfg.position, cfg.logic.r_in_m)
+    fresh = rec.meas_age_s <= cfg.logic.max_meas_age_s
+    if rec.q == 1 and (not fresh or ctl.touchdown_deferred):
+        gam[2], d_gam[2, :] = 0.0, 0.0  # dead reckoning or a deferred touchdown: no descent
+    u_v = tg.v_enu_m_s - gam
+    e_v = np.asarray(v_f, float) - u_v
+    u_ff = np.array([0.0, 0.0, G_M_S2]) - rec.a_d_hat
+    if cfg.estimator.feeds_forward_accel:
+        u_ff = u_ff + tg.a_enu_m_s2
+    u_fb = -(d_gam @ (e_v - gam)) - ctl.gamma_v(e_v)
+    assert np.allclose(rec.e_p, e_p) and np.allclose(rec.gamma_q, gam)
+    assert np.allclose(rec.u_v, u_v) and np.allclose(rec.e_v, e_v)
+    assert np.allclose(rec.u_a_wanted, u_ff + u_fb)
+    assert np.allclose(rec.u_a, limit_acceleration(u_ff, u_fb, cfg.vehicle))
+    q_wxyz, thrust_n, thrust_norm = plan_attitude(rec.u_a, ctl._yaw, cfg.vehicle)
+    assert np.allclose(cmd.q_wxyz, q_wxyz) and cmd.thrust_norm == pytest.approx(thrust_norm)
+    assert cmd.thrust_n == pytest.approx(thrust_n) and cmd.t_s == t and rec.t_s == t
+    assert rec.a_d_hat.dtype == float
+    state = ctl.compensator.state()
+    assert all(np.array_equal(rec.compensator[k], state[k]) for k in state)
+    return cmd, rec
+
+
+def test_that_a_step_is_eq_18_with_the_compensation_and_the_carrier_feed_forward():
+    # SHC with K_ω > 0 (its estimate reads e_v), a harmonic estimator (it feeds â_t forward)
+    cfg = build(ControllerConfig, {"compensator": {"kind": "shc", "shc": {"k_omega_per_s": 2.0}},
+                                   "estimator": {"kind": "harmonic"},
+                                   "velocity": {"lead_s": 0.0}}, source="t.toml",
+                prefix="controller")
+    assert cfg.estimator.feeds_forward_accel
+    ctl = make_controller(cfg)
+    car = Carrier(CarrierConfig(kind="circle", radius_m=1.0, omega_rad_s=1.0, ramp_s=0.0))
+    for k in range(200):  # 2 s: the compensator and the estimate have something in them
+        t = 0.01 * k
+        s = car.sample(t)
+        ctl.measure(TargetMeasurement(t, s.p_enu_m, s.v_enu_m_s), t_now_s=t)
+        ctl.step(FollowerState(t, np.array([2.0, 0.0, 2.0]), np.array([0.0, 0.5, 0.0]),
+                               np.array([1.0, 0.0, 0.0, 0.0])))
+    _, rec = _law_step(ctl, 1.99, [2.0, 0.0, 2.0], [0.0, 0.5, 0.0])
+    assert np.linalg.norm(rec.a_d_hat) > 0.1 and np.linalg.norm(rec.target.a_enu_m_s2) > 0.5
+    assert rec.meas_age_s == pytest.approx(0.0)
+
+
+def _over_the_pad(**kw):
+    ctl = make_controller(ControllerConfig(compensator=CompensatorConfig(kind="shc"),
+                                           estimator=EstimatorConfig(kind="ideal"),
+                                           velocity=VelocityLayerConfig(lead_s=0.0), **kw))
+    ctl.measure(TargetMeasurement(0.0, np.zeros(3), np.zeros(3)))
+    return ctl
+
+
+def test_that_a_stale_estimate_tracks_in_the_plane_but_stops_descending():
+    ctl = _over_the_pad()
+    _law_step(ctl, 0.0, [0.05, 0.0, 0.5], [0.0, 0.0, -0.2])  # over the pad: q = 1
+    assert ctl.q == 1
+    _, rec = _law_step(ctl, 0.0, [0.05, 0.0, 0.5], [0.0, 0.0, -0.2])
+    assert rec.gamma_q[2] != 0.0  # fresh: descending
+    _, rec = _law_step(ctl, 0.5, [0.05, 0.0, 0.5], [0.3, 0.0, -0.2])  # 0.5 s without one
+    assert rec.q == 1 and rec.gamma_q[2] == 0.0 and rec.meas_age_s == 0.5
+
+
+def test_that_a_touchdown_not_allowed_keeps_the_approach_and_stops_descending():
+    ctl = _over_the_pad()
+    _law_step(ctl, 0.0, [0.05, 0.0, 0.5], [0.0, 0.0, -0.2])
+    cmd, rec = _law_step(ctl, 0.0, [0.05, 0.0, 0.1], [0.0, 0.0, -0.2],
+                         touchdown_allowed=False)  # in the landing set
+    assert rec.q == 1 and ctl.touchdown_deferred and not cmd.landed
+    assert rec.gamma_q[2] == 0.0
+    cmd, rec = _law_step(ctl, 0.0, [0.05, 0.0, 0.1], [0.0, 0.0, -0.2])
+    assert rec.q == 2 and not ctl.touchdown_deferred and cmd.landed
+
+
+def test_that_an_approach_not_allowed_keeps_synchronizing():
+    ctl = _over_the_pad()
+    _, rec = _law_step(ctl, 0.0, [0.05, 0.0, 1.0], [0.0, 0.0, 0.0], approach_allowed=False)
+    assert rec.q == 0 and ctl.touchdown_deferred is False
+    _, rec = _law_step(ctl, 0.0, [0.05, 0.0, 1.0], [0.0, 0.0, 0.0])
+    assert rec.q == 1
+
+
+def test_that_a_fixed_yaw_is_flown_whatever_the_followers_heading():
+    ctl = _over_the_pad(yaw_mode="fixed", yaw_enu_rad=0.5)
+    q_f = (math.cos(0.6), 0.0, 0.0, math.sin(0.6))  # heading 1.2 rad
+    cmd, _ = _law_step(ctl, 0.0, [1.0, 0.0, 1.0], [0.0, 0.0, 0.0], q_f)
+    bx = quat_to_rotmat(cmd.q_wxyz)[:, 0]
+    assert math.atan2(bx[1], bx[0]) == pytest.approx(0.5, abs=1e-6)
+
+
+def test_that_the_applied_attitude_and_thrust_give_the_excess_through_the_hover_model():
+    ctl = _over_the_pad()
+    ctl.step(FollowerState(0.0, np.array([1.0, 0.0, 1.0]), np.zeros(3),
+                           np.array([1.0, 0.0, 0.0, 0.0])))
+    wanted = ctl._u_wanted.copy()
+    q = np.array([0.95, 0.1, -0.2, 0.2])
+    q /= np.linalg.norm(q)
+    ctl.applied(q, 0.4)
+    a = 0.4 / ctl.cfg.vehicle.hover_thrust_norm * G_M_S2
+    assert np.allclose(ctl._excess_prev, a * quat_to_rotmat(q)[:, 2] - wanted)
+    before = ctl._excess_prev.copy()
+    ctl.applied(q, math.nan)  # a thrust nobody knows is no excess
+    assert np.array_equal(ctl._excess_prev, before)
+
+
+def test_that_a_short_override_keeps_the_compensator_and_each_long_one_resets_it():
+    q0 = np.array([1.0, 0.0, 0.0, 0.0])
+    ctl = _ctl()
+
+    def learn(k0):
+        for k in range(k0, k0 + 100):  # a carrier running away at 1 m/s
+            t = 0.01 * k
+            ctl.measure(TargetMeasurement(t, np.array([t, 0.0, 0.0])), t_now_s=t)
+            ctl.step(FollowerState(t, np.array([-1.0, 0.0, 1.0]), np.zeros(3), q0))
+            ctl.applied(q0, 0.5)
+        return k0 + 100
+
+    def hold(k0, n):
+        for k in range(k0, k0 + n):
+            ctl.step(FollowerState(0.01 * k, np.array([-1.0, 0.0, 1.0]), np.zeros(3), q0))
+            ctl.applied(q0, 0.5, overridden=True)
+        return k0 + n
+
+    k = hold(learn(0), 50)  # 0.5 s: shorter than override_reset_s (1 s)
+    assert np.linalg.norm(ctl.compensator.estimate(np.zeros(3))) > 1.0
+    k = hold(learn(k), 150)  # released in between: the clock starts again, then 1.5 s
+    assert np.linalg.norm(ctl.compensator.estimate(np.zeros(3))) == 0.0
+    k = hold(learn(k), 150)  # and a second long hold resets again
+    assert np.linalg.norm(ctl.compensator.estimate(np.zeros(3))) == 0.0
+
+
+def test_that_every_refused_measurement_is_counted():
+    ctl = _ctl()
+    for k in range(3):
+        assert not ctl.measure(TargetMeasurement(float(k), np.array([math.nan, 0.0, 0.0])))
+    assert ctl.rejected_measurements == 3
