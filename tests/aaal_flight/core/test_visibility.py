@@ -349,3 +349,91 @@ def test_that_with_the_rendered_camera_the_acquisition_lands_where_the_plain_cat
                                           + [f"carrier.omega_rad_s={w}"]))
             landed[acq] += r.landed
     assert landed[True] >= 2 and landed[True] > landed[False]
+
+
+def _point_at_pixel(u, v, depth_m, r_body_world):
+    """The world point (from the body centre) that the pinhole puts at pixel (u, v), depth_m
+    along the optical axis: the camera model inverted (mocap/scene/pad.py's extrinsics)."""
+    r_cam = np.array([(u - CAM.cx_px) / CAM.fx_px * depth_m,
+                      (v - CAM.cy_px) / CAM.fy_px * depth_m, depth_m])
+    return r_body_world @ (CAM.r_body_cam @ r_cam + CAM.t_body_cam)
+
+
+@pytest.mark.parametrize("u, v, depth", [(100.0, 400.0, 2.5), (600.0, 20.0, 0.7)])
+def test_that_an_off_axis_point_lands_on_its_pinhole_pixel(u, v, depth):
+    r = _point_at_pixel(u, v, depth, _tilted([2.0, -1.0, 9.81]))
+    assert pad_pixel(r, _tilted([2.0, -1.0, 9.81]), CAM) == pytest.approx((u, v))
+
+
+@pytest.mark.parametrize("u, v, seen", [
+    (20.5, 240.0, True), (19.5, 240.0, False),  # the left margin (20 px)
+    (619.0 - 0.5, 240.0, True), (619.0 + 0.5, 240.0, False),  # width − 1 − margin
+    (320.0, 20.5, True), (320.0, 19.5, False),
+    (320.0, 459.0 - 0.5, True), (320.0, 459.0 + 0.5, False),  # height − 1 − margin
+])
+def test_that_the_view_is_the_image_less_its_margin(u, v, seen):
+    assert in_view(_point_at_pixel(u, v, 1.5, LEVEL), LEVEL, CAM, 20.0) is seen
+
+
+def test_that_the_view_scale_keeps_the_vertical_whole_unless_told():
+    r, keep, push = np.array([0.35, 0.0, -1.0]), G.copy(), np.array([5.0, 0.0, -4.0])
+    s = view_scale(keep, push, r, 0.0, VM, CAM, 20.0)
+    assert 0.0 < s < 1.0
+    # the same as the horizontal part scaled on a feed-forward holding the vertical part
+    assert s == view_scale(keep + [0.0, 0.0, -4.0], push * [1, 1, 0], r, 0.0, VM, CAM, 20.0)
+    assert s != view_scale(keep, push, r, 0.0, VM, CAM, 20.0, scale_vertical=True)
+
+
+def test_that_the_view_scale_is_one_when_the_whole_command_keeps_the_pad_in_view():
+    r, keep, push = np.array([0.35, 0.0, -1.0]), G.copy(), np.array([0.5, 0.0, 0.0])
+    assert in_view(r, _tilted(keep + push), CAM, 20.0)
+    assert not in_view(r, _tilted(keep + 2.0 * push), CAM, 20.0)  # twice would lose it
+    assert view_scale(keep, push, r, 0.0, VM, CAM, 20.0) == 1.0
+
+
+@pytest.mark.parametrize("p_f, v_t", [
+    ([0.7, 0.2, 2.0], [0.0, 2.0, 0.3]),  # both planar axes, unsaturated
+    ([-5.0, 3.0, 1.2], [1.0, 2.0, -0.4]),  # planar saturation
+    ([0.9, -0.1, 8.0], [0.5, 0.0, 0.6]),  # far above h_watch: the vertical saturates
+])
+def test_that_the_watch_derivative_is_the_references_rate_along_the_motion(p_f, v_t):
+    cfg = AcquisitionConfig(enabled=True, h_watch_m=2.0, w_watch_max_m_s=2.0,
+                            k_watch_per_s=1.0, v_watch_max_m_s=1.0)
+    p_t, v_t = np.array([1.0, 0.0, 1.0]), np.array(v_t)
+    p_f, v_f = np.array(p_f), np.array([0.3, -0.2, 0.5])
+    u_v, du = watch_reference(p_f, v_f, p_t, v_t, p_t, v_t, cfg, 1.5)
+    h = 1e-6
+    u2, _ = watch_reference(p_f + h * v_f, v_f, p_t + h * v_t, v_t, p_t + h * v_t, v_t, cfg,
+                            1.5)
+    assert np.allclose((u2 - u_v) / h, du, atol=1e-4)
+    assert np.hypot(u_v[0], u_v[1]) == pytest.approx(min(1.0, 1.0 * np.hypot(
+        *(p_f[:2] - p_t[:2]))))
+
+
+@pytest.mark.parametrize("yaw, u, expected", [
+    (2.0, [4.0, 0.0], math.pi / 2),  # body y along −x is nearer than along +x: turned over
+    (-math.pi / 2 - 1.3, [4.0, 0.0], -math.pi / 2),  # 1.3 rad from −π/2: not turned over
+    (0.3, [0.0, 4.0], 0.0),  # along y: the body y axis is the heading 0's
+    (-2.5, [-3.0, 3.0], -3 * math.pi / 4),
+])
+def test_that_the_heading_goes_to_the_nearer_wide_axis_heading(yaw, u, expected):
+    cfg = AcquisitionConfig(enabled=True, yaw_align=True, yaw_rate_max_rad_s=10.0)
+    new = wide_axis_yaw(yaw, np.array([u[0], u[1], 9.81]), 1.0, cfg)  # no rate limit at 1 s
+    assert -math.pi <= new < math.pi
+    assert math.remainder(new - expected, 2 * math.pi) == pytest.approx(0.0, abs=1e-9)
+
+
+def test_that_the_turned_heading_is_wrapped():
+    cfg = AcquisitionConfig(enabled=True, yaw_align=True, yaw_rate_max_rad_s=3.0)
+    # the nearer wide-axis heading is −2.9 rad (≡ 3.38): 0.3 rad on from 3.0 is past π
+    new = wide_axis_yaw(3.0, np.array([0.96, -3.88, 9.81]), 0.1, cfg)
+    assert -math.pi <= new < math.pi and new == pytest.approx(3.3 - 2 * math.pi)
+
+
+def test_that_integer_valued_inputs_are_taken_as_the_same_floats():
+    # a state or command that happens to be given in integers (a config, a test, a replay)
+    c = orbit_centre(np.array([1, 2, 3]), np.array([0, -4, 5]), 2.0)
+    assert c.tolist() == [1.0, 1.0, 3.0]
+    r, push = np.array([0.35, 0.0, -1.0]), np.array([5.0, 0.0, -4.5])
+    assert view_scale(np.array([0, 0, 10]), push, r, 0.0, VM, CAM, 20.0) == \
+        view_scale(np.array([0.0, 0.0, 10.0]), push, r, 0.0, VM, CAM, 20.0)
