@@ -91,7 +91,9 @@ MODULE_TESTS = {
     "aaal_flight/estimation/aise.py": (f"{_E}test_aise.py", f"{_E}test_aise_reference.py",
                                        f"{_E}test_common.py"),
     "aaal_flight/estimation/kf.py": (f"{_E}test_kf.py", f"{_E}test_common.py"),
-    "aaal_flight/estimation/motion_kf.py": (f"{_E}test_motion_kf.py", f"{_E}test_common.py"),
+    # the fast start's fit (fit_harmonic) is stated in the acquisition's tests
+    "aaal_flight/estimation/motion_kf.py": (f"{_E}test_motion_kf.py", f"{_E}test_common.py",
+                                            f"{_C}test_visibility.py"),
     "aaal_flight/estimation/passthrough.py": (f"{_E}test_common.py",),
     "safety/limits.py": (f"{_S}test_limits.py", f"{_S}test_supervisor.py"),
     "safety/fallback.py": (f"{_S}test_fallback.py", f"{_S}test_supervisor.py",
@@ -122,7 +124,8 @@ def _prepare(work: Path, target: Target, modules: list[str]) -> None:
     top = target.package.split("/")[0]
     tests = MODULE_TESTS.get(modules[0], target.tests) if len(modules) == 1 else target.tests
     selection = list(tests)
-    for node in target.deselect:
+    # a module's own tests may sit in another package's folder: leave out every slow one
+    for node in (n for t in TARGETS for n in t.deselect):
         if any(node.startswith(t) for t in tests):  # only those inside the selection
             selection += ["--deselect", node]
     only = modules or [f"{target.package}/*.py"]
