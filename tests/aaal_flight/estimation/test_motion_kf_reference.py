@@ -1,0 +1,155 @@
+"""The CA / harmonic KF (estimation/motion_kf.py) against its docstring written as matrices.
+
+A(T) = e^(F T) of the continuous models (harmonic ȧ = −ω² v, Singer ȧ = −α a, CA α = 0), the
+white-jerk Q(T) of the CA model by Van Loan's integral, the scalar update per axis, ω̂² from
+the averaged ‖a‖² / ‖v‖²: step by step on an irregular stream, the filter's estimates agree
+to rounding. The plain-float code of the module is an expansion of these products."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from scipy.linalg import expm
+
+from aaal_flight.core.types import TargetMeasurement
+from aaal_flight.estimation.motion_kf import MotionKF, MotionKFConfig, _predict_cov, transition
+
+H = np.array([1.0, 0.0, 0.0])
+
+
+def _f(omega: float, alpha: float) -> np.ndarray:
+    f = np.array([[0.0, 1.0, 0.0], [0.0, 0.0, 1.0], [0.0, 0.0, 0.0]])
+    if omega > 0.0:
+        f[2, 1] = -omega * omega
+    else:
+        f[2, 2] = -alpha
+    return f
+
+
+def _a(dt: float, omega: float, alpha: float) -> np.ndarray:
+    return expm(_f(omega, alpha) * dt)
+
+
+def _q_white_jerk(dt: float, q: float) -> np.ndarray:
+    """∫₀ᵀ e^(F₀ s) e3 q e3ᵀ e^(F₀ᵀ s) ds of the CA model (Van Loan)."""
+    f0 = _f(0.0, 0.0)
+    van = np.zeros((6, 6))
+    van[:3, :3] = -f0
+    van[:3, 3:] = q * np.outer([0, 0, 1.0], [0, 0, 1.0])
+    van[3:, 3:] = f0.T
+    m = expm(van * dt)
+    return m[3:, 3:].T @ m[:3, 3:]
+
+
+@pytest.mark.parametrize("dt", [0.033, 0.2, -0.07, 1e-6])
+@pytest.mark.parametrize("omega, alpha", [(2.0, 0.0), (0.5, 0.0), (1e-3, 0.0), (0.0, 1.0),
+                                          (0.0, 0.0), (0.0, 1e-3)])
+def test_that_the_transition_is_the_models_matrix_exponential(dt, omega, alpha):
+    a01, a02, a11, a12, a21, a22 = transition(dt, omega, alpha)
+    want = _a(dt, omega, alpha)
+    got = np.array([[1.0, a01, a02], [0.0, a11, a12], [0.0, a21, a22]])
+    # 1e-7: (1 − cos ωT)/ω² just above the series' threshold loses ~8 digits to cancellation
+    assert np.allclose(got, want, rtol=1e-7, atol=1e-15)
+
+
+@pytest.mark.parametrize("dt, omega", [(0.033, 2.0), (0.4, 0.0), (0.1, 1e-5)])
+def test_that_the_covariance_prediction_is_a_p_at_plus_the_white_jerk_q(dt, omega):
+    rng = np.random.default_rng(3)
+    m = rng.normal(size=(3, 3))
+    p = m @ m.T + np.eye(3)
+    a = transition(dt, omega, 0.0)
+    got = _predict_cov((p[0, 0], p[0, 1], p[0, 2], p[1, 1], p[1, 2], p[2, 2]), a, 0.7, dt)
+    am = _a(dt, omega, 0.0)
+    want = am @ p @ am.T + _q_white_jerk(dt, 0.7)
+    assert np.allclose(got, [want[0, 0], want[0, 1], want[0, 2], want[1, 1], want[1, 2],
+                             want[2, 2]], rtol=1e-9, atol=1e-15)
+
+
+class Reference:
+    """The module docstring and the config's comments, one matrix equation per line."""
+
+    def __init__(self, cfg: MotionKFConfig) -> None:
+        self.cfg = cfg
+        self.alpha = 0.0 if cfg.accel_tau_s >= 1e3 else 1.0 / cfg.accel_tau_s
+        self.x: np.ndarray | None = None  # (3 axes, [p, v, a])
+
+    def update(self, t: float, y: np.ndarray) -> None:
+        c = self.cfg
+        r = np.array([c.meas_noise_m, c.meas_noise_m, c.meas_noise_vertical_m]) ** 2
+        if self.x is None:
+            self.x = np.array([[y[i], 0.0, 0.0] for i in range(3)])
+            self.p = [np.diag([r[i], c.init_vel_std_m_s**2, c.init_acc_std_m_s2**2])
+                      for i in range(3)]
+            self.t, self.t0, self.n = t, t, 1
+            self.w2 = self.ea = self.ev = 0.0
+            return
+        dt = t - self.t
+        if dt > 0.0:
+            a = _a(dt, math.sqrt(self.w2), self.alpha)
+            qm = _q_white_jerk(dt, c.jerk_noise_psd_m2_s5)
+            for i in range(3):
+                self.x[i] = a @ self.x[i]
+                self.p[i] = a @ self.p[i] @ a.T + qm
+        for i in range(3):
+            s = H @ self.p[i] @ H + r[i]
+            k = self.p[i] @ H / s
+            self.x[i] = self.x[i] + k * (y[i] - H @ self.x[i])
+            self.p[i] = (np.eye(3) - np.outer(k, H)) @ self.p[i]
+        if c.model == "harmonic" and dt > 0.0:
+            g = 1.0 - math.exp(-dt / c.omega_tau_s)
+            young = c.omega_fast_start and t - self.t0 < c.omega_tau_s
+            if young:
+                g = max(g, 1.0 / self.n)
+            self.ea += g * (float(np.sum(self.x[:, 2] ** 2)) - self.ea)
+            self.ev += g * (float(np.sum(self.x[:, 1] ** 2)) - self.ev)
+            target = (min(self.ea / self.ev, c.omega_max_rad_s**2)
+                      if self.ev > c.omega_min_speed_m_s**2 else 0.0)
+            self.w2 = target if young else self.w2 + g * (target - self.w2)
+        self.t, self.n = t, self.n + 1
+
+    def estimate(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        w = math.sqrt(self.w2)
+        xp = self.x @ _a(t - self.t, w, self.alpha).T
+        xl = self.x @ _a(t + self.cfg.lead_s - self.t, w, self.alpha).T
+        return xp[:, 0], xl[:, 1], xl[:, 2]
+
+
+def _stream(seed: int):
+    """A carrier on a 1.2 m circle at 1.5 rad/s heaving at 0.7 rad/s, at irregular times
+    (a duplicate among them), with noise."""
+    rng = np.random.default_rng(seed)
+    t = 0.0
+    for k in range(240):
+        t += 0.0 if k == 50 else float(rng.uniform(0.01, 0.06))
+        p = np.array([1.2 * math.cos(1.5 * t), 1.2 * math.sin(1.5 * t),
+                      1.0 + 0.2 * math.sin(0.7 * t)]) + rng.normal(0.0, 0.004, 3)
+        yield t, p
+
+
+@pytest.mark.parametrize("changes", [
+    {"model": "harmonic"},
+    {"model": "harmonic", "omega_fast_start": True, "lead_s": 0.05, "omega_tau_s": 2.0,
+     "omega_fit_min_updates": 1000},  # the growing memory, without the batch fit
+    {"model": "ca", "accel_tau_s": 1.0, "lead_s": 0.1},  # Singer
+    {"model": "ca", "accel_tau_s": 1e4, "jerk_noise_psd_m2_s5": 3.0,
+     "meas_noise_vertical_m": 0.05},  # pure CA
+])
+def test_that_the_filter_is_its_equations_written_as_matrices(changes):
+    cfg = MotionKFConfig(**changes)
+    kf, ref = MotionKF(cfg), Reference(cfg)
+    assert kf.estimate(0.0) is None
+    for t, y in _stream(7):
+        kf.update(TargetMeasurement(t, y))
+        ref.update(t, y)
+        for t_ask in (t, t + 0.02):
+            est = kf.estimate(t_ask)
+            p, v, a = ref.estimate(t_ask)
+            assert est.t_s == t_ask
+            assert np.allclose(est.p_enu_m, p, rtol=1e-9, atol=1e-9)
+            assert np.allclose(est.v_enu_m_s, v, rtol=1e-8, atol=1e-8)
+            assert np.allclose(est.a_enu_m_s2, a, rtol=1e-7, atol=1e-7)
+        assert kf.omega_rad_s == pytest.approx(math.sqrt(ref.w2), rel=1e-9, abs=1e-12)
+    if cfg.model == "harmonic":
+        assert kf.omega_rad_s == pytest.approx(1.5, rel=0.2)  # the circle's rate
