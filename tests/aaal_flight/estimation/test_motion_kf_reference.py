@@ -153,3 +153,28 @@ def test_that_the_filter_is_its_equations_written_as_matrices(changes):
         assert kf.omega_rad_s == pytest.approx(math.sqrt(ref.w2), rel=1e-9, abs=1e-12)
     if cfg.model == "harmonic":
         assert kf.omega_rad_s == pytest.approx(1.5, rel=0.2)  # the circle's rate
+
+
+def test_that_the_series_forms_are_the_exponential_to_their_order():
+    # below ωT, αT = 1e-4 the transition is a short series (no 0/0); compared here with the
+    # series of e^(FT) one order further, to rounding, where the terms kept are 1e-10 of the
+    # leading one
+    w, dt = 0.01, 1e-3
+    x = w * dt
+    a01, a02, a11, a12, a21, a22 = transition(dt, w, 0.0)
+    exact_a01 = dt * (1.0 - x * x / 6.0 + x**4 / 120.0)
+    exact_a11 = 1.0 - x * x / 2.0 + x**4 / 24.0
+    assert a01 == pytest.approx(exact_a01, rel=1e-14, abs=0.0)
+    assert a12 == pytest.approx(exact_a01, rel=1e-14, abs=0.0)
+    assert a02 == pytest.approx(dt * dt * (0.5 - x * x / 24.0 + x**4 / 720.0), rel=1e-14,
+                                abs=0.0)
+    assert a11 == pytest.approx(exact_a11, rel=1e-14, abs=0.0)
+    assert a22 == pytest.approx(exact_a11, rel=1e-14, abs=0.0)
+    assert a21 == pytest.approx(-w * w * dt * (1.0 - x * x / 6.0), rel=1e-10, abs=0.0)
+    alpha = 0.01
+    y = alpha * dt
+    a01, a02, a11, a12, a21, a22 = transition(dt, 0.0, alpha)
+    assert (a01, a11, a21) == (dt, 1.0, 0.0)
+    assert a02 == pytest.approx(dt * dt * (0.5 - y / 6.0 + y * y / 24.0), rel=1e-10, abs=0.0)
+    assert a12 == pytest.approx(dt * (1.0 - y / 2.0 + y * y / 6.0), rel=1e-9, abs=0.0)
+    assert a22 == pytest.approx(1.0 - y + y * y / 2.0, rel=1e-9, abs=0.0)
