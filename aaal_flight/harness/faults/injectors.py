@@ -17,6 +17,7 @@ from aaal_flight.core.types import TargetMeasurement
 from aaal_flight.loop.messages import SourceStatus
 from mocap.streams.ingest import PlausibilityCheck, PlausibilityConfig
 from mocap.streams.schema import PoseMessage
+from mocap.streams.tracker import PoseTracker
 
 
 class FaultySource:
@@ -43,16 +44,27 @@ class FaultySource:
         self._t_released: float | None = None
         self.emitted = 0
         self.rejected = 0
-        self._check = PlausibilityCheck(plausibility) if plausibility is not None else None
-        self._accepted: PoseMessage | None = None
+        # garbage meets the mocap source's real checks: its tracker (plausibility, and the
+        # jump flag that makes POSE_SUSPECT), fed what the wire would carry
+        self._tracker = (PoseTracker(ingest=PlausibilityCheck(plausibility),
+                                     max_future_s=plausibility.max_future_s)
+                         if plausibility is not None else None)
+        self._seq = 0
 
     def activate(self, t_s: float) -> None:
         self.t_active = t_s
         self._frozen = self.inner.status()
-        if self._last is not None:
-            self._accepted = PoseMessage(body="pad", t_capture_s=self._last.t_meas_s,
-                                         p_enu_m=tuple(self._last.p_enu_m),
-                                         q_wxyz=(1.0, 0.0, 0.0, 0.0))
+        if self._last is not None:  # the tracker's latest: the last real sample
+            self._feed(self._last.t_meas_s, self._last.p_enu_m, t_s)
+
+    def _feed(self, t_capture_s: float, p_enu_m, now_s: float) -> bool:
+        """One pose through the tracker as the wire would bring it; True when accepted."""
+        if self._tracker is None:
+            return True
+        self._seq += 1
+        return self._tracker.update(PoseMessage(
+            body="pad", t_capture_s=t_capture_s, p_enu_m=tuple(map(float, p_enu_m)),
+            q_wxyz=(1.0, 0.0, 0.0, 0.0), seq=self._seq), now_s)
 
     async def start(self) -> None:
         await self.inner.start()
@@ -78,10 +90,7 @@ class FaultySource:
             # garbage on the wire meets the mocap source's real plausibility check first
             for g in got:
                 p = g.p_enu_m + self._rng.uniform(-self.garbage_m, self.garbage_m, 3)
-                msg = PoseMessage(body="pad", t_capture_s=g.t_meas_s, p_enu_m=tuple(p),
-                                  q_wxyz=(1.0, 0.0, 0.0, 0.0))
-                if self._check is None or self._check(self._accepted, msg) is None:
-                    self._accepted = msg
+                if self._feed(g.t_meas_s, p, now):
                     out.append(TargetMeasurement(t_meas_s=g.t_meas_s, p_enu_m=p))
                 else:
                     self.rejected += 1
@@ -116,6 +125,9 @@ class FaultySource:
         elif m in ("delayed", "intermittent", "garbage"):
             st = dataclasses.replace(st, t_pose_s=self._t_released
                                      if self._t_released is not None else frozen.t_pose_s)
+        if m == "garbage" and self._tracker is not None and hasattr(st, "mocap_suspect"):
+            st = dataclasses.replace(st, mocap_suspect=st.mocap_suspect  # type: ignore[attr-defined]
+                                     or self._tracker.suspect("pad", self.clock()))
         return st
 
 
