@@ -4,6 +4,7 @@ contradictions, and declares its bounds with the same keys as mocap.base.tomlcon
 from __future__ import annotations
 
 import dataclasses
+import math
 import typing
 
 import pytest
@@ -82,3 +83,67 @@ def test_that_every_section_refuses_an_unknown_key(section):
     with pytest.raises(ConfigError) as exc:
         build(sc.SafetyConfig, {section: {"no_such_key_s": 1.0}}, source="safety.toml")
     assert exc.value.key == f"{section}.no_such_key_s"
+
+
+# Every contradiction at its exact bound (binary fractions, so the bound is hit to the bit):
+# "must exceed" / "shorter than" refuse the equality, "must not exceed" / "not be below" take
+# it; each refusal names its section and the numbers.
+_R = dataclasses.replace
+_BOX = dict(x_min_m=-0.25, x_max_m=0.25, y_min_m=-1.0, y_max_m=1.0, floor_m=0.5,
+            ceiling_m=2.0, margin_m=0.25)
+
+
+@pytest.mark.parametrize("make, message", [
+    (lambda: sc.FenceConfig(**_BOX),
+     "fence: x_max_m - x_min_m (0.5 m) must exceed 2·margin_m (0.5 m)"),
+    (lambda: sc.FenceConfig(**{**_BOX, "x_max_m": 1.0, "y_min_m": 0.5}),
+     "fence: y_max_m - y_min_m (0.5 m) must exceed 2·margin_m (0.5 m)"),
+    (lambda: sc.FenceConfig(**{**_BOX, "x_max_m": 1.0, "ceiling_m": 1.0}),
+     "fence: ceiling_m - floor_m (0.5 m) must exceed 2·margin_m (0.5 m)"),
+    (lambda: sc.FenceConfig(**{**_BOX, "y_min_m": 0.5, "ceiling_m": 1.0}),
+     "fence: x_max_m - x_min_m (0.5 m) must exceed 2·margin_m (0.5 m); y_max_m - y_min_m "
+     "(0.5 m) must exceed 2·margin_m (0.5 m); ceiling_m - floor_m (0.5 m) must exceed "
+     "2·margin_m (0.5 m)"),
+    (lambda: sc.FenceConfig(shape="cylinder", radius_m=0.25, margin_m=0.25),
+     "fence: radius_m (0.25) must exceed margin_m (0.25)"),
+    (lambda: _R(sc.LimitsConfig(), thrust_min_norm=0.5),
+     "limits: need thrust_min_norm (0.5) < hover_thrust_norm (0.5) < thrust_max_norm (0.9)"),
+    (lambda: _R(sc.LimitsConfig(), thrust_max_norm=0.5),
+     "limits: need thrust_min_norm (0.08) < hover_thrust_norm (0.5) < thrust_max_norm (0.5)"),
+    (lambda: _R(sc.WatchdogConfig(), pose_coast_s=0.5),
+     "watchdog: pose_coast_s (0.5 s) must be shorter than pose_abort_s (0.5 s)"),
+    (lambda: _R(sc.AbortConfig(), battery_land_frac=0.375, battery_warn_frac=0.25),
+     "abort: battery_land_frac (0.375) must not exceed battery_warn_frac (0.25)"),
+    (lambda: _R(sc.FloorConfig(), descent_max_m_s=0.75, contact_speed_max_m_s=1.0),
+     "floor: descent_max_m_s (0.75) must not be below contact_speed_max_m_s (1)"),
+    (lambda: sc.SafetyConfig(fallback=_R(sc.FallbackConfig(), hold_tilt_max_deg=36.0)),
+     "safety: fallback.hold_tilt_max_deg (36) must not exceed limits.tilt_max_deg (35)"),
+])
+def test_that_each_contradiction_is_refused_at_its_bound_naming_section_and_numbers(make,
+                                                                                     message):
+    with pytest.raises(ValueError) as exc:
+        make()
+    assert str(exc.value) == message
+
+
+def test_that_the_bounds_that_may_be_met_are_taken():
+    sc.FenceConfig(**{**_BOX, "x_max_m": 0.375})  # 0.625 m > 2·margin
+    sc.FenceConfig(**{**_BOX, "x_max_m": 1.0, "y_min_m": 0.375})
+    sc.FenceConfig(**{**_BOX, "x_max_m": 1.0, "ceiling_m": 1.125})
+    sc.FenceConfig(shape="cylinder", radius_m=0.375, margin_m=0.25)
+    _R(sc.LimitsConfig(), coast_tilt_max_deg=35.0)  # equal to tilt_max_deg
+    _R(sc.AbortConfig(), battery_land_frac=0.25, battery_warn_frac=0.25)
+    _R(sc.FloorConfig(), descent_max_m_s=1.0, contact_speed_max_m_s=1.0)
+    sc.SafetyConfig(fallback=_R(sc.FallbackConfig(), hold_tilt_max_deg=35.0))
+
+
+def test_that_the_brakes_are_refused_beyond_what_the_hold_and_the_thrust_reach():
+    # the hold's reach g·tan(hold_tilt_max) and the level climb g·(T_max/T_hover − 1)
+    reach = 9.81 * math.tan(math.radians(sc.FallbackConfig().hold_tilt_max_deg))
+    up = 9.81 * (sc.LimitsConfig().thrust_max_norm / sc.LimitsConfig().hover_thrust_norm - 1)
+    sc.SafetyConfig(fence=_R(sc.FenceConfig(), brake_accel_m_s2=reach),
+                    floor=_R(sc.FloorConfig(), brake_accel_m_s2=up))  # the bounds themselves
+    with pytest.raises(ValueError, match=r"^safety: fence\.brake_accel_m_s2 .* exceeds what "):
+        sc.SafetyConfig(fence=_R(sc.FenceConfig(), brake_accel_m_s2=reach * 1.01))
+    with pytest.raises(ValueError, match=r"^safety: floor\.brake_accel_m_s2 .* exceeds what "):
+        sc.SafetyConfig(floor=_R(sc.FloorConfig(), brake_accel_m_s2=up * 1.01))
