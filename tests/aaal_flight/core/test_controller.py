@@ -100,6 +100,13 @@ def test_that_inconsistent_radii_are_refused_at_load():
     with pytest.raises(ConfigError, match="r_touch_m"):
         build(ControllerConfig, {"position": {"r_touch_m": 0.4}}, source="s.toml",
               prefix="controller")
+    # "below": the funnel's radius at the pad equal to r_in is refused too (r_m 0.5, Δ 0.25)
+    table = {"logic": {"r_m_m": 0.5, "delta_m": 0.25}, "position": {"r_touch_m": 0.375}}
+    with pytest.raises(ConfigError, match=r"r_touch_m \(0\.375\) must be below logic r_in"):
+        build(ControllerConfig, table, source="s.toml", prefix="controller")
+    table["position"]["r_touch_m"] = 0.25
+    assert build(ControllerConfig, table, source="s.toml", prefix="controller").logic.r_in_m \
+        == 0.375
 
 
 def test_that_a_stale_carrier_estimate_stops_the_descent_and_the_landing():
