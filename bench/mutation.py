@@ -92,8 +92,10 @@ MODULE_TESTS = {
                                        f"{_E}test_common.py"),
     "aaal_flight/estimation/kf.py": (f"{_E}test_kf.py", f"{_E}test_common.py"),
     # the fast start's fit (fit_harmonic) is stated in the acquisition's tests
-    "aaal_flight/estimation/motion_kf.py": (f"{_E}test_motion_kf.py", f"{_E}test_common.py",
-                                            f"{_C}test_visibility.py"),
+    "aaal_flight/estimation/motion_kf.py": (f"{_E}test_motion_kf.py",
+                                            f"{_E}test_motion_kf_reference.py",
+                                            f"{_E}test_common.py", f"{_C}test_visibility.py"),
+    "aaal_flight/estimation/factory.py": (f"{_E}test_factory.py", f"{_E}test_motion_kf.py"),
     "aaal_flight/estimation/passthrough.py": (f"{_E}test_common.py",),
     "safety/limits.py": (f"{_S}test_limits.py", f"{_S}test_supervisor.py"),
     "safety/fallback.py": (f"{_S}test_fallback.py", f"{_S}test_supervisor.py",
