@@ -14,7 +14,13 @@ import pytest
 from scipy.linalg import expm
 
 from aaal_flight.core.types import TargetMeasurement
-from aaal_flight.estimation.motion_kf import MotionKF, MotionKFConfig, _predict_cov, transition
+from aaal_flight.estimation.motion_kf import (
+    MotionKF,
+    MotionKFConfig,
+    _predict_cov,
+    fit_harmonic,
+    transition,
+)
 
 H = np.array([1.0, 0.0, 0.0])
 
@@ -178,3 +184,52 @@ def test_that_the_series_forms_are_the_exponential_to_their_order():
     assert a02 == pytest.approx(dt * dt * (0.5 - y / 6.0 + y * y / 24.0), rel=1e-10, abs=0.0)
     assert a12 == pytest.approx(dt * (1.0 - y / 2.0 + y * y / 6.0), rel=1e-9, abs=0.0)
     assert a22 == pytest.approx(1.0 - y + y * y / 2.0, rel=1e-9, abs=0.0)
+
+
+def _arc(w, r, n, span, phase=0.3):
+    """n noise-free samples of a circle of radius r at ω over the last span seconds (τ ≤ 0)
+    and its exact planar state (p, v, a) at τ = 0, per axis."""
+    ts = np.linspace(-span, 0.0, n)
+    xy = np.column_stack([r * np.cos(w * ts + phase), r * np.sin(w * ts + phase)])
+    c, s = math.cos(phase), math.sin(phase)
+    return ts, xy, [(r * c, -r * w * s, -r * w * w * c), (r * s, r * w * c, -r * w * w * s)]
+
+
+@pytest.mark.parametrize("w, r, n, span, w_tol, state_tol", [
+    (2.0, 1.0, 30, 1.0, 1e-3, 5e-3),  # ω·span = 2 > 1.2: the harmonic model's own fit
+    (3.0, 0.8, 40, 0.9, 1e-3, 5e-3),
+    (1.5, 1.2, 8, 0.3, 0.01, 0.03),  # a short arc: the quadratic's ‖a‖/‖v‖
+    (1.5, 0.5, 8, 0.3, 0.01, 0.03),  # slower than 1 m/s
+])
+def test_that_the_fit_gives_the_turn_rate_and_the_state_now_of_a_circle(w, r, n, span,
+                                                                        w_tol, state_tol):
+    ts, xy, exact = _arc(w, r, n, span)
+    fit = fit_harmonic(ts, xy, 4.0)
+    assert fit is not None
+    w_fit, states = fit
+    assert w_fit == pytest.approx(w, rel=w_tol)
+    for got, want in zip(states, exact, strict=True):
+        assert np.allclose(got, want, atol=state_tol * r * max(1.0, w * w))
+
+
+def test_that_the_fast_start_takes_the_fit_of_its_window_while_young():
+    # noise-free circle at 30 Hz: from the omega_fit_min_updates-th update on, ω̂ and the
+    # planar state are the fit's of every measurement so far (τ from the newest)
+    cfg = MotionKFConfig(model="harmonic", omega_fast_start=True)
+    kf = MotionKF(cfg)
+    w, r = 2.0, 1.0
+    times = [5.0 + k / 30.0 for k in range(12)]  # a clock not at zero at the first frame
+    for k, t in enumerate(times):
+        kf.update(TargetMeasurement(t, np.array([r * math.cos(w * t), r * math.sin(w * t),
+                                                 1.0])))
+        if k + 1 < cfg.omega_fit_min_updates:
+            continue
+        ts = np.array(times[:k + 1]) - t
+        xy = np.column_stack([r * np.cos(w * (ts + t)), r * np.sin(w * (ts + t))])
+        w_fit, states = fit_harmonic(ts, xy, cfg.omega_max_rad_s)
+        assert kf.omega_rad_s == pytest.approx(w_fit, rel=1e-12)
+        est = kf.estimate(t)
+        for i in (0, 1):
+            assert est.p_enu_m[i] == pytest.approx(states[i][0], abs=1e-12)
+            assert est.v_enu_m_s[i] == pytest.approx(states[i][1], abs=1e-12)
+            assert est.a_enu_m_s2[i] == pytest.approx(states[i][2], abs=1e-9)
