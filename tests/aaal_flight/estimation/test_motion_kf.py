@@ -149,3 +149,22 @@ def test_that_bad_motion_kf_config_names_the_key(table, key):
     with pytest.raises(ConfigError) as exc:
         build(MotionKFConfig, table, source="est.toml")
     assert key in str(exc.value) and "est.toml" in str(exc.value)
+
+
+def test_that_each_late_measurement_is_counted_as_replayed_or_dropped():
+    # buffer_s = 0.5: "late measurements up to this old are re-propagated, older dropped";
+    # nothing goes before the very first (no state to restart from), at its time it may
+    kf = MotionKF(MotionKFConfig(model="ca", buffer_s=0.5))
+    p = np.array([1.0, 2.0, 0.5])
+    for t in (0.0, 0.125):
+        kf.update(TargetMeasurement(t, p))
+    kf.update(TargetMeasurement(0.0625, p))  # between the two: replayed
+    kf.update(TargetMeasurement(0.0, p))  # at the first's time: replayed
+    kf.update(TargetMeasurement(-0.0625, p))  # before the first: dropped
+    assert (kf.replays, kf.dropped_out_of_order) == (2, 1)
+    for t in (1.0, 2.0):
+        kf.update(TargetMeasurement(t, p))
+    kf.update(TargetMeasurement(1.5, p))  # exactly buffer_s old: still replayed
+    kf.update(TargetMeasurement(1.25, p))  # older: dropped
+    kf.update(TargetMeasurement(0.5, p))
+    assert (kf.replays, kf.dropped_out_of_order) == (3, 3)

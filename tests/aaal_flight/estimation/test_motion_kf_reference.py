@@ -136,11 +136,12 @@ def _stream(seed: int):
 
 @pytest.mark.parametrize("changes", [
     {"model": "harmonic"},
+    {"model": "harmonic", "omega_max_rad_s": 1.2, "init_vel_std_m_s": 1.5},  # ω̂ clipped
     {"model": "harmonic", "omega_fast_start": True, "lead_s": 0.05, "omega_tau_s": 2.0,
      "omega_fit_min_updates": 1000},  # the growing memory, without the batch fit
-    {"model": "ca", "accel_tau_s": 1.0, "lead_s": 0.1},  # Singer
+    {"model": "ca", "accel_tau_s": 0.5, "lead_s": 0.1},  # Singer
     {"model": "ca", "accel_tau_s": 1e4, "jerk_noise_psd_m2_s5": 3.0,
-     "meas_noise_vertical_m": 0.05},  # pure CA
+     "meas_noise_vertical_m": 0.05, "omega_fast_start": True},  # pure CA: no ω, no fit
 ])
 def test_that_the_filter_is_its_equations_written_as_matrices(changes):
     cfg = MotionKFConfig(**changes)
@@ -157,8 +158,8 @@ def test_that_the_filter_is_its_equations_written_as_matrices(changes):
             assert np.allclose(est.v_enu_m_s, v, rtol=1e-8, atol=1e-8)
             assert np.allclose(est.a_enu_m_s2, a, rtol=1e-7, atol=1e-7)
         assert kf.omega_rad_s == pytest.approx(math.sqrt(ref.w2), rel=1e-9, abs=1e-12)
-    if cfg.model == "harmonic":
-        assert kf.omega_rad_s == pytest.approx(1.5, rel=0.2)  # the circle's rate
+    if cfg.model == "harmonic":  # the circle's rate, or the clip
+        assert kf.omega_rad_s == pytest.approx(min(1.5, cfg.omega_max_rad_s), rel=0.2)
 
 
 def test_that_the_series_forms_are_the_exponential_to_their_order():
