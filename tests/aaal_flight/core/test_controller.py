@@ -241,6 +241,18 @@ def _watching(aim: str, estimator: str, omega_min_rad_s: float = 0.3):
         s = car.sample(0.01 * k)
         ctl.measure(TargetMeasurement(0.01 * k, s.p_enu_m, s.v_enu_m_s))
         cmd, rec = ctl.step(FollowerState(0.01 * k, p_f, v_f, np.array([1.0, 0, 0, 0])))
+    # the watch step's command and record: as the synchronization's, for the watch law
+    t = 0.01 * 299
+    assert cmd.t_s == t and rec.t_s == t and cmd.landed is False and rec.q == 0
+    assert np.allclose(rec.e_p, p_f - rec.target.p_enu_m)
+    assert np.allclose(rec.e_v, v_f - rec.u_v)
+    assert np.allclose(rec.gamma_q, rec.target.v_enu_m_s - rec.u_v)
+    assert rec.meas_age_s == pytest.approx(0.0) and rec.a_d_hat.tolist() == [0.0] * 3
+    q_wxyz, thrust_n, thrust_norm = plan_attitude(rec.u_a, ctl._yaw, ctl.cfg.vehicle)
+    assert np.allclose(cmd.q_wxyz, q_wxyz) and cmd.thrust_norm == pytest.approx(thrust_norm)
+    assert cmd.thrust_n == pytest.approx(thrust_n)
+    state = ctl.compensator.state()
+    assert all(np.array_equal(rec.compensator[k], state[k]) for k in state)
     return ctl, rec, p_f, v_f
 
 
