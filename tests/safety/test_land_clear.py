@@ -103,3 +103,25 @@ def test_that_a_land_far_from_the_carrier_goes_to_px4_at_once():
     sup = Supervisor(SafetyConfig())
     x_land, sources, _ = _fly_land(sup, 1.5)
     assert x_land == 1.5 and sources == ["land"]
+
+
+def test_that_the_clearing_direction_is_taken_from_a_pad_away_from_the_origin():
+    # the offset in both axes from a pad at (2, −1), away from its centre at clear_speed
+    cfg, pad = FloorConfig(), (2.0, -1.0, 1.0)
+    vx, vy = clear_velocity(cfg, (2.3, -0.6, 1.9), pad, STILL)  # off (0.3, 0.4): 0.5 m
+    assert math.isclose(vx, 0.6 * cfg.clear_speed_m_s) and math.isclose(
+        vy, 0.8 * cfg.clear_speed_m_s)
+    # straight over a pad moving (0.3, 0.05): against its motion, both components
+    v = (0.3, 0.05, 0.0)
+    n = math.hypot(v[0], v[1])
+    vx, vy = clear_velocity(cfg, (2.0, -1.0, 1.9), pad, v)
+    assert math.isclose(vx, v[0] - cfg.clear_speed_m_s * v[0] / n)
+    assert math.isclose(vy, v[1] - cfg.clear_speed_m_s * v[1] / n)
+    # straight over a still pad: east
+    assert clear_velocity(cfg, (2.0, -1.0, 1.9), pad, STILL) == (cfg.clear_speed_m_s, 0.0)
+
+
+def test_that_a_half_pad_estimate_gives_no_clearing():
+    cfg = FloorConfig()
+    assert clear_velocity(cfg, (0.5, 0.0, 1.9), PAD, None) is None
+    assert clear_velocity(cfg, (0.5, 0.0, 1.9), None, STILL) is None
