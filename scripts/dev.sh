@@ -43,10 +43,7 @@ case "$cmd" in
     setup_python
     "$VENV/bin/ruff" check .
     # pytest exits 5 when it collected no test: that is a failure here, like any other non-zero.
-    # Two workers (pytest-xdist; AAAL_TEST_WORKERS=0 runs in one process): the dry runs and
-    # fault rows fly in real time and mostly wait, so they overlap the CPU-bound tests — the
-    # suite ran in 803 s with two against 1153 s in one, on this 2-core machine, same load.
-    exec "$VENV/bin/python" -m pytest -n "${AAAL_TEST_WORKERS:-2}" "$@"
+    exec "$VENV/bin/python" -m pytest "$@"
     ;;
   *)
     echo "usage: bash scripts/dev.sh run|test [args...]" >&2

@@ -1,8 +1,7 @@
 """Run the test suite beside a busy process on each core: a verdict must not need an idle machine.
 
 Starts ``--busy`` spinning processes (default: one per core), runs
-``python -m pytest -q -p no:cacheprovider -n WORKERS [PYTEST_ARGS]`` ``--runs`` times (``-n``:
-pytest-xdist's workers, 2 by default as in ``scripts/dev.sh test``) with them beside
+``python -m pytest -q -p no:cacheprovider [PYTEST_ARGS]`` ``--runs`` times with them beside
 it, stops them, and prints each run's summary line (passed, failed, errors, wall time);
 ``--json`` prints a list of objects with ``run``, ``exit_code``, ``passed``, ``failed``,
 ``errors``, ``skipped``, ``wall_s``, ``summary``. The exit code is 0 only if every run
@@ -74,9 +73,6 @@ def main(argv: list[str] | None = None) -> int:
                     help="spinning processes beside the suite (default: one per core)")
     ap.add_argument("--log", type=Path, metavar="PREFIX",
                     help="keep each run's output in PREFIX.N.log")
-    ap.add_argument("--workers", type=int, default=2,
-                    help="pytest-xdist workers, as scripts/dev.sh test runs it (default 2; "
-                         "0: one process)")
     ap.add_argument("--json", action="store_true", help="print a JSON list of the runs")
     args = ap.parse_args(argv)
 
@@ -86,8 +82,7 @@ def main(argv: list[str] | None = None) -> int:
         for k in range(1, args.runs + 1):
             t0 = time.monotonic()
             proc = subprocess.run([sys.executable, "-m", "pytest", "-q", "-p",
-                                   "no:cacheprovider", "-n", str(args.workers), *pytest_args],
-                                  cwd=ROOT,
+                                   "no:cacheprovider", *pytest_args], cwd=ROOT,
                                   capture_output=True, text=True, check=False)
             wall = time.monotonic() - t0
             if args.log:
