@@ -23,11 +23,14 @@ async def test_that_the_fault_leads_to_its_action_in_time(fault, q, tmp_path):
 
 
 # Issue 18's rows near the ground and when the app fails for good (q = 1: the approach, where
-# each matters most); not in the CI subset of one row per mechanism.
+# each matters most); not in the CI subset of one row per mechanism, and deselected by default
+# (marker `matrix`: `pytest -m matrix` runs them): with them the suite came within a minute of
+# CI's 20 (1120 s of pytest here on 17 Dec). `aaal faults` flies them with every other row.
 ISSUE18_ROWS = (("descent_to_floor", 1), ("loop_frozen_long", 1), ("mocap_spoof_drag", 1))
 
 
 @pytest.mark.slow
+@pytest.mark.matrix
 @pytest.mark.parametrize(("fault", "q"), ISSUE18_ROWS, ids=[f"{f}-q{q}" for f, q in ISSUE18_ROWS])
 async def test_that_the_ground_and_freeze_rows_pass(fault, q, tmp_path):
     spec = FAULTS_BY_NAME[fault]
