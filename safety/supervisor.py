@@ -7,8 +7,9 @@ shows as a stale command, and the fallback follows without the loop's help). Ord
 1. sanitize the inputs (time, follower state, command) into floats; garbage becomes triggers;
 2. evaluate the trigger conditions (time, state, fence, watchdogs, aborts) and run the
    :class:`~safety.engine.Engine` with the :func:`~safety.policy.rules`;
-3. pick the command source from the action (controller, brake-and-hold, land, kill) and pass
-   it through :func:`~safety.limits.shape` (tilt, thrust, rates), the last word;
+3. pick the command source from the action (controller, brake-and-hold, a land's clearing of
+   the carrier, land, kill) and pass it through :func:`~safety.limits.shape` (tilt, thrust,
+   rates), the last word;
 4. return a :class:`~safety.messages.SupervisorOutput` with every decision and its reasons.
 
 Pure: time is an argument, nothing is read from clocks or sockets.
