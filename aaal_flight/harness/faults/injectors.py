@@ -57,7 +57,7 @@ class FaultySource:
         if self._last is not None:  # the tracker's latest: the last real sample
             self._feed(self._last.t_meas_s, self._last.p_enu_m, t_s)
 
-    def _feed(self, t_capture_s: float, p_enu_m, now_s: float) -> bool:
+    def _feed(self, t_capture_s: float, p_enu_m: np.ndarray, now_s: float) -> bool:
         """One pose through the tracker as the wire would bring it; True when accepted."""
         if self._tracker is None:
             return True
