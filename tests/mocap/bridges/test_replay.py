@@ -66,6 +66,10 @@ def test_that_a_recorded_live_stream_replays_onto_zenoh(tmp_path: Path) -> None:
             pub.publish(time.monotonic(), (0.01 * i[0], 0.0, 1.0), (1, 0, 0, 0))
 
         assert wait_until(lambda: rec.count >= 20, each=send)
+        # The link is ordered: once the last sample sent has arrived, none of ``pub``'s is in
+        # flight to reach ``sub2`` below (a stray one did once, in CI, and looked like the replay).
+        # (Samples sent before the route was up are gone; the i-th sent carries seq i - 1.)
+        assert wait_until(lambda: sub.latest("carrier").msg.seq == i[0] - 1)
         sub.close()
         recorded = list(read_recording(buf.getvalue().splitlines()))
         path = tmp_path / "run.jsonl"
