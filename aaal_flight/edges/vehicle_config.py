@@ -16,7 +16,7 @@ class PX4Params:
 
     com_of_loss_t_s: float = field(default=0.5, metadata=bounds(0.1, 5.0))
     # COM_OBL_RC_ACT: 0 position, 1 altitude, 2 manual, 3 return, 4 land, 5 hold
-    com_obl_rc_act: int = field(default=4, metadata=bounds(0, 7))
+    com_obl_rc_act: int = field(default=5, metadata=bounds(0, 7))
     # Check the controller's hover-thrust model against PX4's MPC_THR_HOVER (0: do not check).
     thr_hover_tolerance: float = field(default=0.1, metadata=bounds(0.0, 1.0))
 

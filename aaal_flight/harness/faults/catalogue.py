@@ -48,8 +48,11 @@ FAULTS: tuple[FaultSpec, ...] = (
               qs=(1,)),
     FaultSpec("nan_pose", "the pose source delivers NaN positions (fresh times)",
               "HOLD or LAND; NaN never reaches PX4", ("app:HOLD", "app:LAND"), 0.65),
+    # PX4 HOLD, not LAND: over the moving carrier a vertical land comes down on whatever part
+    # of it is under the follower (docs/safety.md, "When the link or the app dies")
     FaultSpec("link_loss", "MAVLink relay drops every packet both ways",
-              "PX4 LAND (COM_OF_LOSS_T = 0.5 s → COM_OBL_RC_ACT = land)", ("px4:LAND",), 0.75),
+              "PX4 HOLD (COM_OF_LOSS_T = 0.5 s → COM_OBL_RC_ACT = 5 hold), held clear of the "
+              "carrier", ("px4:HOLD",), 0.75, end_states=("holding",), avoid=("px4:LAND",)),
     FaultSpec("offboard_refused", "q=0: setpoints never reach PX4, OFFBOARD refused; q=1: a GCS "
               "switches PX4 to HOLD and setpoints are dropped",
               "app ends the flight; q=0: the shutdown lands, q=1: PX4 keeps the GCS's Hold",
@@ -57,7 +60,8 @@ FAULTS: tuple[FaultSpec, ...] = (
     FaultSpec("loop_frozen", "the app's event loop blocked for 2 s",
               "PX4 HOLD from the watchdog thread (loop_freeze_s = 0.25 s)", ("px4:HOLD",), 0.4),
     FaultSpec("sigkill", "the app process killed with SIGKILL",
-              "PX4 LAND (COM_OF_LOSS_T = 0.5 s: nothing streams)", ("px4:LAND",), 0.75),
+              "PX4 HOLD (COM_OF_LOSS_T = 0.5 s: nothing streams → COM_OBL_RC_ACT = 5 hold)",
+              ("px4:HOLD",), 0.75, end_states=("holding",), avoid=("px4:LAND",)),
     FaultSpec("fence_push", "the carrier flies off east at 1.5 m/s toward a fence 0.8 m east "
               "of the start, dragging the follower", "HOLD (FENCE_PREDICTED) before any breach",
               ("app:HOLD",), 2.0,

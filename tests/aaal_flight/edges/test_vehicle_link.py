@@ -38,8 +38,9 @@ async def test_that_offboard_attitude_flies_and_a_silent_loop_trips_px4s_failsaf
             assert np.allclose(got, roll, atol=1e-6)  # ENU/FLU → NED/FRD → back, exactly
             assert np.isclose(quat_to_rotmat(link.telemetry.q_wxyz)[2, 1], np.sin(0.2),
                               atol=0.03)  # and the vehicle followed it (telemetry, ENU)
-            # stop sending: no MAVSDK resender keeps it alive; COM_OF_LOSS_T = 0.5 s → land
-            await link.wait_until(lambda: link.telemetry.flight_mode == "LAND", 3.0,
+            # stop sending: no MAVSDK resender keeps it alive; COM_OF_LOSS_T = 0.5 s → the
+            # shipped COM_OBL_RC_ACT, hold (docs/safety.md: never a land onto the moving pad)
+            await link.wait_until(lambda: link.telemetry.flight_mode == "HOLD", 3.0,
                                   "PX4's offboard-loss failsafe")
 
 

@@ -36,7 +36,7 @@ def _zenoh_port(cfg) -> int:
 
 
 @pytest.mark.slow
-async def test_that_a_sigkilled_app_leaves_the_bridge_feeding_and_px4_lands_on_its_position(
+async def test_that_a_sigkilled_app_leaves_the_bridge_feeding_and_px4_holds_on_its_position(
         tmp_path):
     app_port = free_udp_port()
     async with in_process_world(*INDOOR, f"vehicle.url=udpin://127.0.0.1:{app_port}",
@@ -60,16 +60,17 @@ async def test_that_a_sigkilled_app_leaves_the_bridge_feeding_and_px4_lands_on_i
             os.killpg(app.pid, signal.SIGKILL)  # the app dies mid-landing
             app.wait(10)
             n_ev = f.sim.nav.ev_fused
-            # COM_OBL_RC_ACT = 4: PX4 lands — in Land, which needs the position the bridge
-            # still gives it (without it, PX4 would Descend blind)
-            await wait_for(lambda: f.sim.mode is FlightMode.LAND, 5.0, "PX4's Land")
-            await wait_for(lambda: f.sim.landed and not f.sim.armed, 30.0, "landed, disarmed")
-            assert f.sim.nav.ev_fused > n_ev + 40  # still fed after the app died
+            # COM_OBL_RC_ACT = 5 (configs/dry_run.toml): PX4 holds — in Hold, which needs the
+            # position the bridge still gives it and the origin it set (without them, PX4
+            # would fall back to Land, then to a blind Descend)
+            await wait_for(lambda: f.sim.mode is FlightMode.HOLD, 5.0, "PX4's Hold")
+            await wait_for(lambda: f.sim.nav.ev_fused > n_ev + 40, 20.0,
+                           "EV still fused after the app died")
+            assert f.sim.mode is FlightMode.HOLD and not f.sim.landed and f.sim.armed
             assert not [e for e in f.sim.events if e.kind == "failsafe"]  # never lost position
-            assert not [e for e in f.sim.events if e.kind == "mode" and "DESCEND" in e.detail]
-            # killed mid-approach the follower may still slide at touchdown (PX4's Land brakes
-            # from wherever it was); what must not happen is a blind Descend
-            assert f.sim.crashed is None or "touchdown" in f.sim.crashed
+            assert not [e for e in f.sim.events if e.kind == "mode" and
+                        e.detail.startswith(("DESCEND", "LAND"))]
+            assert f.sim.crashed is None
             assert bridge.proc.poll() is None  # the bridge outlived the app
         finally:
             if app is not None and app.poll() is None:
