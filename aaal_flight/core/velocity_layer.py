@@ -31,8 +31,8 @@ class VelocityLayer:
     """γ_v of eq. (18) with its gains K_v (1/s) and saturation levels σ_M (m/s²), per axis."""
 
     def __init__(self, cfg: VelocityLayerConfig) -> None:
-        self.k_v_per_s = np.array(cfg.k_v_per_s, dtype=float)
-        self.sat_m_s2 = np.array(cfg.sat_m_s2, dtype=float)
+        self.k_v_per_s = np.array(cfg.k_v_per_s)  # per axis; K_v e_v makes floats of ints
+        self.sat_m_s2 = np.array(cfg.sat_m_s2)
 
     def gamma_v(self, e_v: np.ndarray) -> np.ndarray:
         """γ_v(e_v) = σ_M(K_v e_v), saturated per axis (eq. 18)."""

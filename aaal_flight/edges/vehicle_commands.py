@@ -183,22 +183,45 @@ class VehicleCommands:
 
     async def start_offboard(self, setpoint: Callable[[], tuple[np.ndarray, float]]) -> None:
         """Stream ``setpoint()`` (q ENU/FLU, thrust_norm) for the pre-stream time, then switch
-        to OFFBOARD and wait until the heartbeat shows it."""
+        to OFFBOARD and wait until the heartbeat shows it, the stream never pausing.
+
+        PX4 judges the stream when the DO_SET_MODE reaches it (a resend of the command, after
+        a lost or slow ack, reaches it later) and needs it at once after the switch
+        (COM_OF_LOSS_T): so the stream runs beside the command. A refusal (the stream was
+        short of PX4's window on a starved machine: "no setpoint stream") is asked again,
+        streaming on, up to ``offboard_attempts`` times, ``offboard_retry_s`` apart.
+        """
         t_end = self.clock() + self.cfg.offboard_prestream_s
         while self.clock() < t_end:
             self.send_attitude(*setpoint())
             await asyncio.sleep(0.02)
-        await self.request_offboard()
 
-        async def keep_streaming_until_offboard():
+        async def stream() -> None:
+            while True:
+                self.send_attitude(*setpoint())
+                await asyncio.sleep(0.02)
+
+        streaming = asyncio.create_task(stream(), name="offboard-prestream")
+        try:
+            for attempt in range(1, self.cfg.offboard_attempts + 1):
+                try:
+                    await self.request_offboard()
+                    break
+                except VehicleLinkError as exc:
+                    if attempt == self.cfg.offboard_attempts:
+                        raise
+                    self.offboard_refusals.append(str(exc))
+                    await asyncio.sleep(self.cfg.offboard_retry_s)
             t0 = self.clock()
             while self.telemetry.flight_mode != "OFFBOARD":
                 if self.clock() - t0 > self.cfg.command_timeout_s:
                     raise VehicleLinkError("vehicle accepted OFFBOARD but its heartbeat does "
                                            f"not show it (mode {self.telemetry.flight_mode})")
-                self.send_attitude(*setpoint())
                 await asyncio.sleep(0.02)
-        await keep_streaming_until_offboard()
+        finally:
+            streaming.cancel()
+            with contextlib.suppress(asyncio.CancelledError):
+                await streaming
 
     def send_attitude(self, q_enu_flu_wxyz: np.ndarray, thrust_norm: float) -> None:
         """One SET_ATTITUDE_TARGET: R_p (body FLU → world ENU) as PX4's FRD → NED quaternion.

@@ -42,6 +42,9 @@ class VehicleLinkConfig:
     # measured on its own clock, so exactly 1 s here lost the race under load (a dry run in the
     # full suite was refused with MAV_RESULT 2): keep a margin over what the vehicle requires
     offboard_prestream_s: float = field(default=1.5, metadata=bounds(1.1, 5.0))
+    # a refused OFFBOARD request is asked again, the stream going on between (start_offboard)
+    offboard_attempts: int = field(default=3, metadata=bounds(1, 10))
+    offboard_retry_s: float = field(default=1.0, metadata=bounds(0.1, 5.0))
     # at q = 2: "disarm" (the follower rests on the pad), "land" (PX4 land mode) or "hold"
     on_landed: Literal["disarm", "land", "hold"] = "disarm"
     # The vehicle's MAVLink ids (PX4's MAV_SYS_ID, and MAV_COMP_ID_AUTOPILOT1 = 1): only this

@@ -80,6 +80,7 @@ class VehicleLink(TelemetryStreams, VehicleCommands):
         self._direct = None
         self._target_sys = 1
         self.sent_setpoints = 0
+        self.offboard_refusals: list[str] = []  # OFFBOARD requests refused, then asked again
         self.gate: PeerGate | None = None  # with vehicle.peer; its counters (refused …)
 
     # -- connection -------------------------------------------------------------------------

@@ -307,6 +307,8 @@ class FlightApp:
         if self.cfg.landing.start == "operator":
             await self._wait_start_command()
         await self.link.start_offboard(self._hover_setpoint)
+        for why in self.link.offboard_refusals:  # asked again, and taken
+            self._event("offboard_retry", text=f"{why}: asked again, streaming on")
         self._t_landing_start = self.clock()
         self._event("offboard", text="offboard attitude control: landing sequence started")
 

@@ -147,3 +147,33 @@ def test_that_the_brakes_are_refused_beyond_what_the_hold_and_the_thrust_reach()
         sc.SafetyConfig(fence=_R(sc.FenceConfig(), brake_accel_m_s2=reach * 1.01))
     with pytest.raises(ValueError, match=r"^safety: floor\.brake_accel_m_s2 .* exceeds what "):
         sc.SafetyConfig(floor=_R(sc.FloorConfig(), brake_accel_m_s2=up * 1.01))
+
+
+# The bounds' ends, through the TOML path (build): a closed end is taken, an open end and a
+# step past either end are refused. These metadata are made at import time, where mutmut
+# credits no test to them (docs/testing.md, safety/config): this pins what they say.
+@pytest.mark.parametrize("section, key, value, taken", [
+    ("fence", "margin_m", 0.0, True),            # _b(0.0, 100.0): both ends closed
+    ("fence", "margin_m", -1e-9, False),
+    ("limits", "thrust_max_norm", 1.0, True),    # _b(0.0, 1.0)
+    ("limits", "thrust_min_norm", 0.0, True),
+    ("limits", "hover_thrust_norm", 0.0, False),  # _b(0.0, 1.0, lo_open=True)
+    ("limits", "thrust_rate_max_per_s", 1e3, True),  # _pos(1e3): (0, 1000]
+    ("limits", "thrust_rate_max_per_s", 1e3 + 1e-6, False),
+    ("watchdog", "telemetry_lost_s", 60.0, True),  # _pos(60.0)
+    ("watchdog", "telemetry_lost_s", 60.1, False),
+    ("limits", "quat_norm_tol", 0.5, True),       # _pos(0.5)
+    ("limits", "quat_norm_tol", 0.51, False),
+])
+def test_that_each_bound_is_taken_or_refused_at_its_end(section, key, value, taken):
+    meta = {f.name: f.metadata for f in dataclasses.fields(
+        typing.get_type_hints(sc.SafetyConfig)[section])}[key]
+    assert set(meta) == set(bounds()), meta  # the tomlconf keys, so build() reads them
+    try:
+        build(sc.SafetyConfig, {section: {key: value}}, source="safety.toml")
+    except ConfigError as exc:
+        # a contradiction with another default is not what this checks: only the range
+        assert not taken and exc.key == f"{section}.{key}" and "out of range" in exc.problem, \
+            str(exc)
+    else:
+        assert taken, f"{section}.{key} = {value} was taken"

@@ -142,3 +142,24 @@ async def test_that_only_the_configured_system_id_is_connected_to():
                            match=r"as system id 7 .*heard only system\(s\) \[1\]"):
             async with VehicleLink(cfg):
                 pass
+
+
+async def test_that_a_refused_offboard_request_is_asked_again_with_the_stream_going_on():
+    # 0.3 s of pre-stream is short of PX4's window (the stub's 1 s of > 2 Hz, as on a starved
+    # machine): the first DO_SET_MODE is refused; the stream runs on beside the command and
+    # the retry, and the second one is taken. Before, the first refusal ended the flight.
+    async with running_stub(vehicles=1, gps=True) as world:
+        stub = world.vehicles[0]
+        cfg = VehicleLinkConfig(url=stub.mavsdk_url, offboard_prestream_s=0.3)
+        async with VehicleLink(cfg) as link:
+            await link.wait_healthy()
+            await link.configure_params(0.5)
+            await link.arm()
+            await link.takeoff(1.5)
+            await link.wait_until(lambda: link.telemetry.p_enu_m[2] > 1.3, 15, "take-off")
+            await link.start_offboard(lambda: (LEVEL, 0.5))
+            assert link.telemetry.flight_mode == "OFFBOARD"
+            assert len(link.offboard_refusals) == 1, link.offboard_refusals
+            assert "refused OFFBOARD" in link.offboard_refusals[0]
+            denied = [e for e in stub.sim.events if e.kind == "denied"]
+            assert denied and "setpoint" in denied[0].detail, stub.sim.events[-5:]
