@@ -53,10 +53,12 @@ FAULTS: tuple[FaultSpec, ...] = (
     FaultSpec("link_loss", "MAVLink relay drops every packet both ways",
               "PX4 HOLD (COM_OF_LOSS_T = 0.5 s → COM_OBL_RC_ACT = 5 hold), held clear of the "
               "carrier", ("px4:HOLD",), 0.75, end_states=("holding",), avoid=("px4:LAND",)),
+    # 5 s: at q = 0 the app pre-streams 1.5 s, then asks three times 1 s apart
+    # (vehicle.offboard_attempts / offboard_retry_s) before it ends the flight
     FaultSpec("offboard_refused", "q=0: setpoints never reach PX4, OFFBOARD refused; q=1: a GCS "
               "switches PX4 to HOLD and setpoints are dropped",
               "app ends the flight; q=0: the shutdown lands, q=1: PX4 keeps the GCS's Hold",
-              ("app:ended",), 3.0),
+              ("app:ended",), 5.0),
     FaultSpec("loop_frozen", "the app's event loop blocked for 2 s",
               "PX4 HOLD from the watchdog thread (loop_freeze_s = 0.25 s)", ("px4:HOLD",), 0.4),
     FaultSpec("sigkill", "the app process killed with SIGKILL",
