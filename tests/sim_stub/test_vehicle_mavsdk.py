@@ -130,11 +130,12 @@ async def test_that_a_full_attitude_flight_arms_takes_off_follows_holds_lands_di
         assert v.sent["HEARTBEAT"] > hb_before
         assert await first(tel.subscribe_flight_mode(), 3.0,
                            lambda m: m == FlightMode.OFFBOARD) == FlightMode.OFFBOARD
-        await asyncio.sleep(1.0)
-        # the follower's attitude follows the setpoint: compare in NED/FRD, as MAVSDK sees it
-        e = await first(tel.subscribe_attitude_euler(), 2.0)
-        assert e.roll_deg == pytest.approx(roll_deg, abs=1.0)
-        assert e.yaw_deg == pytest.approx(yaw_deg, abs=1.0)
+        # the follower's attitude follows the setpoint: compare in NED/FRD, as MAVSDK sees it.
+        # Waited for, not slept for: a starved stub runs in slow motion (it drops simulated
+        # time), so after 1 s of wall clock the yaw had once not settled (34.7° of 30°)
+        await first(tel.subscribe_attitude_euler(), 15.0,
+                    lambda e: abs(e.roll_deg - roll_deg) <= 1.0
+                    and abs(e.yaw_deg - yaw_deg) <= 1.0)
         rec = v.recorder.attitude_targets[-1].fields
         assert rec["thrust_norm"] == pytest.approx(0.52)
         # the stub applied exactly the received setpoint (ENU/FLU of the NED/FRD quaternion)
@@ -145,10 +146,9 @@ async def test_that_a_full_attitude_flight_arms_takes_off_follows_holds_lands_di
         await off.set_attitude(Attitude(-5.0, 8.0, -20.0, 0.55))
         # PX4's yaw is the slow axis (MC_YAW_P 2.8 on a yaw-weighted error, a yaw rate loop
         # behind a 2 Hz torque low-pass): a 50° turn takes a couple of seconds to settle
-        await asyncio.sleep(2.5)
-        e = await first(tel.subscribe_attitude_euler(), 2.0)
-        assert (e.roll_deg, e.pitch_deg) == pytest.approx((-5.0, 8.0), abs=1.0)
-        assert e.yaw_deg == pytest.approx(-20.0, abs=2.0)
+        await first(tel.subscribe_attitude_euler(), 15.0,
+                    lambda e: abs(e.roll_deg + 5.0) <= 1.0 and abs(e.pitch_deg - 8.0) <= 1.0
+                    and abs(e.yaw_deg + 20.0) <= 2.0)
         await off.set_attitude(Attitude(0.0, 0.0, yaw_deg, 0.5))
         await act.hold()
         assert await first(tel.subscribe_flight_mode(), 3.0,
