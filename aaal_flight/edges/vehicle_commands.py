@@ -20,6 +20,7 @@ from mocap.base.px4_modes import (
     AutoSubMode,
     MainMode,
 )
+from mocap.base.tasks import reap
 
 # SET_ATTITUDE_TARGET type_mask: ignore body roll, pitch and yaw rates
 ATTITUDE_TARGET_IGNORE_RATES = 1 | 2 | 4
@@ -191,18 +192,17 @@ class VehicleCommands:
         short of PX4's window on a starved machine: "no setpoint stream") is asked again,
         streaming on, up to ``offboard_attempts`` times, ``offboard_retry_s`` apart.
         """
-        t_end = self.clock() + self.cfg.offboard_prestream_s
-        while self.clock() < t_end:
-            self.send_attitude(*setpoint())
-            await asyncio.sleep(0.02)
-
         async def stream() -> None:
             while True:
                 self.send_attitude(*setpoint())
                 await asyncio.sleep(0.02)
 
-        streaming = asyncio.create_task(stream(), name="offboard-prestream")
+        self.offboard_refusals.clear()
+        streaming = asyncio.create_task(stream(), name="offboard-stream")
         try:
+            t_end = self.clock() + self.cfg.offboard_prestream_s
+            while self.clock() < t_end:
+                await asyncio.sleep(0.02)
             for attempt in range(1, self.cfg.offboard_attempts + 1):
                 try:
                     await self.request_offboard()
@@ -219,9 +219,7 @@ class VehicleCommands:
                                            f"not show it (mode {self.telemetry.flight_mode})")
                 await asyncio.sleep(0.02)
         finally:
-            streaming.cancel()
-            with contextlib.suppress(asyncio.CancelledError):
-                await streaming
+            await reap([streaming])
 
     def send_attitude(self, q_enu_flu_wxyz: np.ndarray, thrust_norm: float) -> None:
         """One SET_ATTITUDE_TARGET: R_p (body FLU → world ENU) as PX4's FRD → NED quaternion.
