@@ -152,12 +152,7 @@ async def test_that_a_refused_offboard_request_is_asked_again_with_the_stream_go
         stub = world.vehicles[0]
         cfg = VehicleLinkConfig(url=stub.mavsdk_url, offboard_prestream_s=0.3)
         async with VehicleLink(cfg) as link:
-            await link.wait_healthy()
-            await link.configure_params(0.5)
-            await link.arm()
-            await link.takeoff(1.5)
-            await link.wait_until(lambda: link.telemetry.p_enu_m[2] > 1.3, 15, "take-off")
-            await link.start_offboard(lambda: (LEVEL, 0.5))
+            await _fly_to_offboard(link)
             assert link.telemetry.flight_mode == "OFFBOARD"
             assert len(link.offboard_refusals) == 1, link.offboard_refusals
             assert "refused OFFBOARD" in link.offboard_refusals[0]
