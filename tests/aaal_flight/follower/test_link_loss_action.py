@@ -20,12 +20,13 @@ from aaal_flight.follower.config import load_flight_config
 from sim_stub.position_controller import PositionSetpoint
 from sim_stub.px4_estimator import GeoOrigin
 from sim_stub.px4_modes import FlightMode
+from sim_stub.px4_vehicle import CmdResult
 from sim_stub.vehicle_config import StubVehicleConfig
 from sim_stub.world import StubWorld
 from tests.sim_stub.conftest import ARENA_EKF2_PARAMS
 
 REPO = Path(__file__).resolve().parents[3]
-DT = 0.01  # the stub world steps at any rate; 100 Hz keeps this file ~15 s
+DT = 0.01  # the stub world steps at any rate; 100 Hz keeps this file ~19 s
 ORIGIN = GeoOrigin(52.0, 4.37, 0.0)
 
 
@@ -63,8 +64,8 @@ def _lose_link_over_the_moving_pad(action: int, speed_m_s: float, height_m: floa
         f.set_gps_global_origin(t, ORIGIN)
         t = _fly(world, 0.5, t)
     for v in (f, cr):
-        assert v.arm(t)[0].name == "ACCEPTED"
-        assert v.takeoff(t)[0].name == "ACCEPTED"
+        assert v.arm(t)[0] is CmdResult.ACCEPTED
+        assert v.takeoff(t)[0] is CmdResult.ACCEPTED
     t = _fly(world, 6.0, t)
     t_go = t + 2.0
     pad_dz = world.vehicle("carrier").cfg.pad_height_m
@@ -83,8 +84,8 @@ def _lose_link_over_the_moving_pad(action: int, speed_m_s: float, height_m: floa
             v_enu_m_s=c.v_enu_m_s.copy()))
 
     t = _fly(world, 1.1, t, both)
-    assert cr.set_mode(t, FlightMode.OFFBOARD)[0].name == "ACCEPTED"
-    assert f.set_mode(t, FlightMode.OFFBOARD)[0].name == "ACCEPTED"
+    assert cr.set_mode(t, FlightMode.OFFBOARD)[0] is CmdResult.ACCEPTED
+    assert f.set_mode(t, FlightMode.OFFBOARD)[0] is CmdResult.ACCEPTED
     t = _fly(world, 6.0, t, both)  # tracking the moving pad, at speed
     assert np.hypot(*(f.state.p_enu_m[:2] - cr.state.p_enu_m[:2])) < 0.15
     low = [np.inf]
