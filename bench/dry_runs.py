@@ -14,7 +14,8 @@ benchmark's best camera method (harmonic + AHC with camera-aware acquisition, th
 ``landed``, ``landing_time_s`` (list), ``touchdown_error_m`` (list), ``max_tilt_deg`` (list),
 ``reasons`` (list), ``stub_dropped_s`` (list: simulated time the stub world skipped because it
 was starved of CPU; a run with more than 0.1 s says little about the app, as ``aaal dry-run``
-warns).
+warns), ``foreign_cores`` (list: the cores other work took beside each run,
+``aaal_flight.harness.machine_load``; past 0.1 the run is flagged the same way).
 """
 
 from __future__ import annotations
@@ -53,7 +54,7 @@ def main(argv: list[str] | None = None) -> int:
             row = {"source": source, "compensator": comp, "estimator": est,
                    "omega_rad_s": omega, "runs": args.repeat, "landed": 0,
                    "landing_time_s": [], "touchdown_error_m": [], "max_tilt_deg": [],
-                   "reasons": [], "stub_dropped_s": []}
+                   "reasons": [], "stub_dropped_s": [], "foreign_cores": []}
             for k in range(args.repeat):
                 res = asyncio.run(dry_run(DryRunOptions(source=source, compensator=comp,
                                                         estimator=est, omega_rad_s=omega,
@@ -67,8 +68,11 @@ def main(argv: list[str] | None = None) -> int:
                 row["reasons"].append(f.reason)
                 dropped = round(float(res.stub.get("dropped_s") or 0.0), 2)
                 row["stub_dropped_s"].append(dropped)
+                foreign = None if res.machine is None else round(res.machine.foreign_cores, 2)
+                row["foreign_cores"].append(foreign)
                 print(f"[{source} {comp} ω={omega}] run {k + 1}: {f.reason} "
-                      f"(stub skipped {dropped:g} s)", file=sys.stderr, flush=True)
+                      f"(stub skipped {dropped:g} s; others took {foreign} cores)",
+                      file=sys.stderr, flush=True)
             out.append(row)
             if not args.json:
                 lt = [f"{x:.2f}" for x in row["landing_time_s"] if x is not None]
@@ -77,7 +81,8 @@ def main(argv: list[str] | None = None) -> int:
                       f"landed {row['landed']}/{args.repeat}"
                       f"  landing time {', '.join(lt)} s  touchdown error {', '.join(te)} m  "
                       f"max tilt {row['max_tilt_deg']} deg  "
-                      f"stub skipped {row['stub_dropped_s']} s", flush=True)
+                      f"stub skipped {row['stub_dropped_s']} s  "
+                      f"others took {row['foreign_cores']} cores", flush=True)
     if args.json:
         print(json.dumps(out))
     return 0

@@ -84,6 +84,11 @@ def run(args: argparse.Namespace) -> int:
         progress(f"warning: the stub world skipped {dropped:.2f} s of simulated time "
                  f"({res.stub.get('overruns')} overruns: this machine is CPU-starved); its "
                  "vehicles fell behind the app's clock, so this run says little about the app")
+    if res.loaded and res.machine is not None:
+        progress(f"warning: other work took {res.machine.foreign_cores:.2f} of this machine's "
+                 f"{res.machine.cores} cores during the run (this run: "
+                 f"{res.machine.own_cores:.2f}); a real-time dry run starved of CPU says "
+                 "little about the app")
     if not args.no_report and flight.ticks > 0:
         from aaal_flight.log.report import write_report
         from aaal_flight.resources import MissingExtra

@@ -52,6 +52,7 @@ import numpy as np
 
 from aaal_flight.follower.app import FlightApp, FlightResult
 from aaal_flight.follower.config import FlightConfig, load_flight_config
+from aaal_flight.harness import machine_load
 from aaal_flight.resources import shipped
 from mocap.base.ports import free_tcp_port, free_udp_port
 from mocap.scene.trajectory import Carrier, CarrierConfig
@@ -60,6 +61,12 @@ from sim_stub.vehicle_config import default_configs
 DEFAULT_CONFIG = shipped("config", "dry_run")
 # the stub world's carrier answers as this MAVLink system (the link takes no other)
 CARRIER_SYSTEM_ID = default_configs(2)[1].system_id
+# Cores others may take beside a dry run before its verdict is flagged as saying little about
+# the app. The camera dry run takes ~1.5 of two cores on its own; idle, others took 0.04 and
+# it landed; beside a process busy a quarter of the time others took 0.16 (it aborted,
+# POSE_LOST) and 0.41 (it landed); one spinning process 0.60 and one per core 0.79 (both
+# aborted). Past 0.1 a landing or not is the machine's luck (docs/testing.md, 24 Dec 2026).
+FOREIGN_LOAD_CORES = 0.1
 
 
 class DryRunError(RuntimeError):
@@ -94,12 +101,22 @@ class DryRunResult:
     carrier: dict = field(default_factory=dict)
     stub: dict = field(default_factory=dict)
     preflight: list = field(default_factory=list)  # aaal preflight's checks, before arming
+    # the CPU the rest of the machine took beside the run (None: not measurable here)
+    machine: machine_load.MachineLoad | None = None
+
+    @property
+    def loaded(self) -> bool:
+        """Others took more of the machine than a real-time dry run can spare: its verdict
+        says little about the app (machine_load; docs/testing.md)."""
+        return self.machine is not None and self.machine.foreign_cores > FOREIGN_LOAD_CORES
 
     def as_dict(self) -> dict:
         d = self.flight.as_dict()
         d["carrier"] = self.carrier
         d["stub"] = self.stub
         d["preflight"] = self.preflight
+        d["machine"] = None if self.machine is None else self.machine.as_dict()
+        d["machine_loaded"] = self.loaded
         return d
 
 
@@ -281,6 +298,7 @@ async def dry_run(opts: DryRunOptions, progress: Callable[[str], None] = lambda 
     from aaal_flight.carrier.plan import CarrierFlightConfig
     from aaal_flight.edges.vehicle_link import VehicleLinkConfig
 
+    meter = machine_load.start()
     base_port, zenoh_port = free_udp_port(), free_tcp_port()
     app_port, carrier_app_port = free_udp_port(), free_udp_port()
     traj = carrier_config(opts)
@@ -403,4 +421,5 @@ async def dry_run(opts: DryRunOptions, progress: Callable[[str], None] = lambda 
             flight.reason = ("the stub world reports a crash: "
                              + (crash[-1].get("detail", "") if crash else "?"))
     return DryRunResult(flight=flight, carrier=carrier_out, stub=stub.final,
-                        preflight=preflight)
+                        preflight=preflight,
+                        machine=meter.stop() if meter is not None else None)

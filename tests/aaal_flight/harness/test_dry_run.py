@@ -5,6 +5,7 @@ import json
 import re
 import subprocess
 import sys
+import warnings
 from pathlib import Path
 
 import pytest
@@ -80,24 +81,48 @@ def test_that_a_camera_dry_run_lands_through_the_cli_and_prints_json(tmp_path):
          "--set", "log.camera_format=png"],  # lossless frames: re-detection is exact
         capture_output=True, text=True, timeout=240)
     # the summary (stdout) says why a flight did not land; the progress (stderr) says when
-    assert out.returncode == 0, f"{out.stdout[-3000:]}\n{out.stderr[-2000:]}"
-    d = json.loads(out.stdout.strip().splitlines()[-1])
+    lines = out.stdout.strip().splitlines()
+    assert lines and out.returncode in (0, 1), f"{out.stdout[-3000:]}\n{out.stderr[-2000:]}"
+    d = json.loads(lines[-1])
     for key in ("landed", "landing_time_s", "touchdown_error_m", "touchdown_vz_m_s",
-                "max_tilt_deg", "reason"):
+                "max_tilt_deg", "reason", "machine", "machine_loaded"):
         assert key in d
-    assert d["landed"] and d["touchdown_error_m"] <= 0.15
-    # detections are placed with the attitude interpolated at their capture time, not held
-    # from before it (held, the carrier-velocity estimate swung by up to 2 m/s: flight-app.md)
-    c = d["source_counters"]
-    assert c["frames_detected"] > 50 and c["frames_state_held"] < 0.1 * c["frames_detected"]
-    assert (tmp_path / d["log_dir"].split("/")[-1] / "report" / "top_view.png").exists()
-    # the camera's detections went to the estimator as measurements: the replay is exact too,
-    # every frame is kept, and the report overlays the stub PX4's own log
     log_dir = tmp_path / d["log_dir"].split("/")[-1]
+    follower = next(v for v in d["stub"]["vehicles"] if v["name"] == "follower")
+    assert not follower["crashed"], follower
+    # What does not depend on the machine's speed holds on any machine: the camera's
+    # detections went to the estimator as measurements, so the replay is exact, and the
+    # detector sees the logged frames again (--set camera.…): with the frames kept as PNG and
+    # the detector's inputs logged, an unchanged detector key gives back every setpoint
+    # (frames before the first tick too: docs/flight-log.md "Replay")
+    c = d["source_counters"]
     same = replay(log_dir)
     assert same.ticks == d["ticks"] and same.max_setpoint_diff <= 1e-9
     frames = sum(1 for _ in iter_messages(log_dir, ["/camera/image"]))
     assert frames >= c["frames_processed"]
+    again = replay(log_dir, ["camera.layout.dictionary=DICT_4X4_100"])
+    assert again.redetect_mode == "exact" and again.redetect_missing == 0
+    assert again.redetect_lossy == 0 and again.redetected >= c["frames_detected"] - 1
+    assert again.ticks == d["ticks"] and again.setpoints_missing == 0
+    assert again.max_setpoint_diff <= 1e-9, again.as_dict()
+    if d["machine_loaded"]:
+        # Others took the CPU (a spinning process per core takes ~0.8 of two cores: the
+        # stub world and the app fall behind real time and the pad's frames come late). The
+        # landing is then no verdict on the app (docs/testing.md); that it ended safely is:
+        # landed, or aborted by its supervisor with PX4 landing or holding, and no crash.
+        if not d["landed"]:
+            assert out.returncode == 1 and d["reason"].startswith("abort:"), d["reason"]
+            assert follower["mode"] in ("LAND", "HOLD") or not follower["armed"], follower
+        warnings.warn(f"camera dry run on a loaded machine ({d['machine']['foreign_cores']:.2f}"
+                      f" cores taken by others): landed={d['landed']}, landing not required",
+                      stacklevel=1)
+        return
+    assert out.returncode == 0, f"{out.stdout[-3000:]}\n{out.stderr[-2000:]}"
+    assert d["landed"] and d["touchdown_error_m"] <= 0.15
+    # detections are placed with the attitude interpolated at their capture time, not held
+    # from before it (held, the carrier-velocity estimate swung by up to 2 m/s: flight-app.md)
+    assert c["frames_detected"] > 50 and c["frames_state_held"] < 0.1 * c["frames_detected"]
+    assert (log_dir / "report" / "top_view.png").exists()
     # the carrier starts only once the follower's control loop flies (issue 17 item 5): when
     # it started at the gate, it ramped through the ~1.4 s of the offboard pre-stream with
     # nobody tracking (0.16 m off and 0.23 m/s at 0.5 rad/s; at 1.5 rad/s the pad was 0.54 m
@@ -107,15 +132,8 @@ def test_that_a_camera_dry_run_lands_through_the_cli_and_prints_json(tmp_path):
     off = ((ticks["p_t_x"][0] - p0[0]) ** 2 + (ticks["p_t_y"][0] - p0[1]) ** 2) ** 0.5
     assert off < 0.05, f"the pad had moved {off:.3f} m before the first control tick"
     assert (ticks["v_t_x"][0] ** 2 + ticks["v_t_y"][0] ** 2) ** 0.5 < 0.1
+    # the report overlays the stub PX4's own log
     assert (log_dir / "report" / "px4_overlay.png").exists()
-    # the detector sees the logged frames again (--set camera.…): with the frames kept as
-    # PNG and the detector's inputs logged, an unchanged detector key gives back every
-    # setpoint (frames before the first tick too: docs/flight-log.md "Replay")
-    again = replay(log_dir, ["camera.layout.dictionary=DICT_4X4_100"])
-    assert again.redetect_mode == "exact" and again.redetect_missing == 0
-    assert again.redetect_lossy == 0 and again.redetected >= c["frames_detected"] - 1
-    assert again.ticks == d["ticks"] and again.setpoints_missing == 0
-    assert again.max_setpoint_diff <= 1e-9, again.as_dict()
     # a changed detector (focal length 2 % off) places the pad elsewhere: other commands
     other = replay(log_dir, ["camera.camera.fx_px=510"])
     assert other.redetect_mode == "exact" and other.max_setpoint_diff > 1e-3
