@@ -73,9 +73,16 @@ def _tilt_deg(q: np.ndarray) -> float:
     return float(np.degrees(np.arccos(np.clip(quat_to_rotmat(q)[2, 2], -1, 1))))
 
 
+SPOOFS = 20  # spoofed messages each test waits to have been dealt with (refused or taken)
+
+
 async def _spoofed_tilts(peer: str) -> tuple[list[float], int, VehicleLink]:
     """Connect (with ``peer``, or without a gate), spoof 80° as system 1 / component 1 from
-    another socket for ~1 s, return the tilts the app saw, the messages sent, the link."""
+    another socket until the app has dealt with ``SPOOFS`` of them (the gate refused them, or
+    without one the app saw them), return the tilts the app saw, the messages sent, the link.
+
+    Waited for by count, not for a fixed second: on a loaded machine a second of the spoofing
+    thread was 12 messages, not 50 (the suite under load, 24 Dec 2026)."""
     tilts: list[float] = []
     async with running_stub(vehicles=1, gps=True) as world:
         stub = world.vehicles[0]
@@ -87,7 +94,15 @@ async def _spoofed_tilts(peer: str) -> tuple[list[float], int, VehicleLink]:
             stop = threading.Event()
             task = asyncio.create_task(asyncio.to_thread(
                 _spoof_attitude, port, stop, system=1, component=1))
-            await asyncio.sleep(1.0)
+
+            def dealt() -> bool:  # or the spoofer gave up (200 sent): the asserts say why
+                if task.done():
+                    return True
+                if link.gate is not None:
+                    return link.gate.refused >= SPOOFS
+                return sum(t > 70.0 for t in tilts) >= SPOOFS
+
+            await link.wait_until(dealt, 20, "spoofed messages")
             stop.set()
             sent = await task
             n_before = len(tilts)
@@ -97,7 +112,7 @@ async def _spoofed_tilts(peer: str) -> tuple[list[float], int, VehicleLink]:
 
 async def test_that_a_spoof_with_the_autopilots_ids_from_another_socket_is_refused():
     tilts, sent, link = await _spoofed_tilts(peer="127.0.0.1")
-    assert sent >= 20
+    assert sent >= SPOOFS
     assert max(tilts) < 10.0, "a spoofed attitude reached the app through the gate"
     assert link.gate is not None and link.gate.refused >= sent and link.gate.accepted > 0
     assert link.counters()["peer_refused"] == link.gate.refused  # in the flight summary
@@ -106,4 +121,4 @@ async def test_that_a_spoof_with_the_autopilots_ids_from_another_socket_is_refus
 async def test_that_without_a_peer_mavsdk_takes_the_spoof():
     # What the gate is for: MAVSDK's own UDP connection takes any sender (the spoof is real)
     tilts, sent, _ = await _spoofed_tilts(peer="")
-    assert sent >= 20 and max(tilts) > 70.0
+    assert sent >= SPOOFS and sum(t > 70.0 for t in tilts) >= SPOOFS
