@@ -152,9 +152,13 @@ class FlightLoop:
             return False
         if not self._offboard_seen and t - self._t_not_offboard < 3.0:
             return False  # right after DO_SET_MODE: the heartbeat may not show it yet
-        if not app.watchdog.fired:
+        why = f"PX4 left offboard (mode {mode})"
+        if app.watchdog.fired:  # our own hold: say so, the mode alone reads as PX4's failsafe
+            why += (f" after the loop watchdog's hold (control loop silent > "
+                    f"{app.cfg.landing.loop_freeze_s:g} s)")
+        else:
             app._final_action = f"px4:{mode}"  # PX4's failsafe or a pilot: leave it theirs
-        app.result.reason = app.result.reason or f"PX4 left offboard (mode {mode})"
+        app.result.reason = app.result.reason or why
         app._event("offboard_lost", text=f"PX4 left offboard (mode {mode}): flight ended, "
                    "PX4 keeps its mode", mode=mode)
         return True

@@ -61,12 +61,6 @@ from sim_stub.vehicle_config import default_configs
 DEFAULT_CONFIG = shipped("config", "dry_run")
 # the stub world's carrier answers as this MAVLink system (the link takes no other)
 CARRIER_SYSTEM_ID = default_configs(2)[1].system_id
-# Cores others may take beside a dry run before its verdict is flagged as saying little about
-# the app. The camera dry run takes ~1.5 of two cores on its own; idle, others took 0.04 and
-# it landed; beside a process busy a quarter of the time others took 0.16 (it aborted,
-# POSE_LOST) and 0.41 (it landed); one spinning process 0.60 and one per core 0.79 (both
-# aborted). Past 0.1 a landing or not is the machine's luck (docs/testing.md, 24 Dec 2026).
-FOREIGN_LOAD_CORES = 0.1
 
 
 class DryRunError(RuntimeError):
@@ -108,7 +102,7 @@ class DryRunResult:
     def loaded(self) -> bool:
         """Others took more of the machine than a real-time dry run can spare: its verdict
         says little about the app (machine_load; docs/testing.md)."""
-        return self.machine is not None and self.machine.foreign_cores > FOREIGN_LOAD_CORES
+        return self.machine is not None and self.machine.loaded
 
     def as_dict(self) -> dict:
         d = self.flight.as_dict()

@@ -29,6 +29,12 @@ PROC_STAT = Path("/proc/stat")
 # /proc/stat's "cpu" columns counted as busy (proc(5)); guest time is already inside user
 _BUSY = ("user", "nice", "system", "irq", "softirq", "steal")
 _COLUMNS = ("user", "nice", "system", "idle", "iowait", "irq", "softirq", "steal")
+# Cores others may take beside a real-time run before its verdict is flagged as saying little
+# about the app. The camera dry run takes ~1.5 of two cores on its own; idle, others took 0.04
+# and it landed; beside a process busy a quarter of the time others took 0.16 (it aborted,
+# POSE_LOST) and 0.41 (it landed); one spinning process 0.60 and one per core 0.79 (both
+# aborted). Past 0.1 a landing or not is the machine's luck (docs/testing.md, 24 Dec 2026).
+FOREIGN_LOAD_CORES = 0.1
 
 
 def busy_seconds(stat_text: str, ticks_per_s: float) -> float:
@@ -63,6 +69,11 @@ class MachineLoad:
     def foreign_cores(self) -> float:
         # rusage and /proc/stat tick at different grains: a few hundredths either way
         return max(0.0, self.busy_cores - self.own_cores)
+
+    @property
+    def loaded(self) -> bool:
+        """Others took more than a real-time run can spare (``FOREIGN_LOAD_CORES``)."""
+        return self.foreign_cores > FOREIGN_LOAD_CORES
 
     def as_dict(self) -> dict:
         return {**asdict(self), "foreign_cores": self.foreign_cores}

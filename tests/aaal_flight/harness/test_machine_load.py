@@ -6,8 +6,8 @@ import sys
 import pytest
 
 from aaal_flight.harness import machine_load
-from aaal_flight.harness.dry_run import FOREIGN_LOAD_CORES, DryRunResult
-from aaal_flight.harness.machine_load import MachineLoad, busy_seconds
+from aaal_flight.harness.dry_run import DryRunResult
+from aaal_flight.harness.machine_load import FOREIGN_LOAD_CORES, MachineLoad, busy_seconds
 
 STAT = """cpu  100 20 30 4000 50 5 6 7 0 0
 cpu0 50 10 15 2000 25 2 3 3 0 0
@@ -52,12 +52,13 @@ def test_that_a_waited_child_is_this_trees_load_and_an_unwaited_process_is_forei
 def test_that_a_dry_run_is_flagged_loaded_past_the_foreign_bound_only():
     flight = object()
     below = MachineLoad(cores=2, wall_s=10.0, busy_cores=1.5 + 0.99 * FOREIGN_LOAD_CORES,
-                     own_cores=1.5)
+                        own_cores=1.5)
     past = MachineLoad(cores=2, wall_s=10.0, busy_cores=1.5 + 1.01 * FOREIGN_LOAD_CORES,
                        own_cores=1.5)
     assert not DryRunResult(flight=flight, machine=None).loaded
     assert not DryRunResult(flight=flight, machine=below).loaded
     assert DryRunResult(flight=flight, machine=past).loaded
+    assert past.loaded and not below.loaded  # one bound, for the dry run and the tests alike
     # a heavy app is not foreign load: its own cores never excuse its run
     heavy = MachineLoad(cores=2, wall_s=10.0, busy_cores=2.0, own_cores=2.0)
     assert not DryRunResult(flight=flight, machine=heavy).loaded
