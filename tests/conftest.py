@@ -5,7 +5,8 @@ another) keeps each test's example count but drops everything that measures time
 deadline, and no health check that fails because generating or running examples was slow
 on a loaded machine (``too_slow``, ``data_too_large``, ``large_base_example``). Tests that
 pass their own ``suppress_health_check`` must extend :data:`SPEED_CHECKS`, since a test's
-list replaces the profile's.
+list replaces the profile's. It is derandomized: every run draws the same examples (seeded
+from each test), so a verdict is the code's, not the draw's; ``explore`` draws anew.
 
 The ``mutation`` profile is ``ci`` for ``bench/mutation.py``, which runs the matching tests
 once per mutant: there :func:`examples` caps the large example counts (a mutant that only
@@ -23,7 +24,9 @@ MUTATION_MAX_EXAMPLES = 50
 SPEED_CHECKS = (HealthCheck.too_slow, HealthCheck.data_too_large, HealthCheck.large_base_example)
 
 settings.register_profile("ci", deadline=None, suppress_health_check=SPEED_CHECKS,
-                          print_blob=True)
+                          print_blob=True, derandomize=True)
+# what ``ci`` draws anew each run: for hunting edge cases by hand, not for a verdict
+settings.register_profile("explore", settings.get_profile("ci"), derandomize=False)
 settings.register_profile("mutation", settings.get_profile("ci"),
                           max_examples=MUTATION_MAX_EXAMPLES)
 PROFILE = os.environ.get("HYPOTHESIS_PROFILE", "ci")

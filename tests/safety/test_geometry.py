@@ -6,7 +6,7 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
 from mocap.base.frames import quat_multiply, quat_normalize, quat_to_rotmat, tilt_rad
@@ -108,11 +108,14 @@ def test_that_the_twist_is_the_yaw_applied_before_the_swing(yaw, tx, ty):
 
 @settings(max_examples=examples(300), deadline=None)
 @given(st.floats(-1, 1), st.floats(-1, 1), st.floats(0.05, 1.0))
+@example(0.0, 9.949442091372872e-10, 0.5)  # found by a CI run: inside the zero-tilt cut-off
 def test_that_the_tilt_vector_points_the_thrust_axis(bx, by, bz):
     tx, ty = attitude.tilt_vector_for_thrust_direction(bx, by, bz)
     z = quat_to_rotmat(np.array(attitude.compose(tx, ty, 0.3)))[:, 2]
-    b = np.array([bx, by, bz]) / math.sqrt(bx * bx + by * by + bz * bz)
-    assert np.allclose(z, b, atol=1e-9)
+    norm = math.sqrt(bx * bx + by * by + bz * bz)
+    # a horizontal part under 1e-9 is taken as none (attitude._EPS): the axis is then off by
+    # at most 1e-9 / |b| rad, on top of the rounding
+    assert np.allclose(z, np.array([bx, by, bz]) / norm, atol=1e-9 + 1e-9 / norm)
 
 
 def test_that_upside_down_keeps_a_defined_yaw():

@@ -24,18 +24,24 @@ def stub_thread():
 
 
 async def test_that_samples_queued_behind_a_blocked_loop_keep_their_vehicle_times(stub_thread):
-    url = stub_thread.world.vehicles[0].mavsdk_url
+    vehicle = stub_thread.world.vehicles[0]
     got: list[tuple[float, float]] = []  # (stamp, arrival)
-    link = VehicleLink(VehicleLinkConfig(url=url),
+    link = VehicleLink(VehicleLinkConfig(url=vehicle.mavsdk_url),
                        on_attitude=lambda t, q: got.append((t, time.monotonic())))
     async with link:
         await link.wait_until(lambda: len(got) > 50, 10.0, "attitude samples")
         n0 = len(got)
-        time.sleep(0.3)  # the loop is busy; the stub thread keeps sending at 50 Hz
+        # the loop is busy until the stub thread (50 Hz) has sent 15 more: counted, not timed
+        # (under load a fixed 0.3 s held 3 samples, not 15: the suite under load, 24 Dec 2026)
+        sent0, t_block = vehicle.sent["ATTITUDE_QUATERNION"], time.monotonic()
+        while (vehicle.sent["ATTITUDE_QUATERNION"] - sent0 < 16
+               and time.monotonic() - t_block < 10.0):
+            time.sleep(0.01)
         await asyncio.sleep(0.05)
-    burst = [(t, a) for t, a in got[n0:] if a - got[n0][1] < 0.02]  # handled in one go
+    # handled in one go once the loop woke (a starved machine spreads it over a few ms more)
+    burst = [(t, a) for t, a in got[n0:] if a - got[n0][1] < 0.05]
     stamps = [t for t, _ in burst]
-    assert len(burst) >= 8  # ~15 samples queued during the 0.3 s
+    assert len(burst) >= 12  # 15 samples queued during the block
     assert stamps == sorted(stamps)
     # on arrival they would all be stamped within milliseconds of each other, and of the
     # moment the loop woke up; these keep the times they were taken during the block
