@@ -40,10 +40,11 @@ CAMERA_TABLE = [("camera", "harmonic", "ahc", w, ACQUISITION) for w in (1.0, 1.5
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--repeat", type=int, default=3)
+    ap.add_argument("--repeat", type=int, default=3, help="runs of each row (default 3)")
     ap.add_argument("--camera-table", action="store_true",
                     help="the camera rows at 1.0/1.5/2.0 rad/s with the best camera method")
-    ap.add_argument("--json", action="store_true")
+    ap.add_argument("--json", action="store_true",
+                    help="print the rows as a JSON list (fields above)")
     ap.add_argument("--log-dir", default=None,
                     help="keep every run's flight log here (default: a temporary directory)")
     args = ap.parse_args(argv)
