@@ -44,7 +44,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--camera-table", action="store_true",
                     help="the camera rows at 1.0/1.5/2.0 rad/s with the best camera method")
     ap.add_argument("--json", action="store_true",
-                    help="print the rows as a JSON list (fields above)")
+                    help="print a JSON list, one object per row: source, compensator, omega_rad_s, "
+                    "landed, and per run landing_time_s, reasons, foreign_cores, ...")
     ap.add_argument("--log-dir", default=None,
                     help="keep every run's flight log here (default: a temporary directory)")
     args = ap.parse_args(argv)
