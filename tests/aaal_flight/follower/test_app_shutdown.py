@@ -18,6 +18,23 @@ def _modes(vehicle) -> list[str]:
     return [e.detail.split(" ")[0] for e in vehicle.sim.events if e.kind == "mode"]
 
 
+def _land_kept(vehicle) -> bool:
+    """PX4 entered LAND and nothing took it out of LAND while armed: it is landing still, or
+    it set down and disarmed (and then holds on the ground, as PX4 does). On a loaded machine
+    the shutdown can take long enough for the whole landing and the disarm to happen first."""
+    events = vehicle.sim.events
+    start = next((k for k, e in enumerate(events)
+                  if e.kind == "mode" and e.detail.split(" ")[0] == "LAND"), None)
+    if start is None:
+        return False
+    for e in events[start + 1:]:
+        if e.kind == "disarmed":
+            return not vehicle.sim.armed and vehicle.sim.landed
+        if e.kind == "mode":
+            return False  # out of LAND in the air: a hold, an offboard, ...
+    return vehicle.sim.mode.name == "LAND"
+
+
 async def _settle(vehicle, mode: str, timeout_s: float = 5.0) -> None:
     for _ in range(int(timeout_s / 0.05)):
         if vehicle.sim.mode.name == mode:
@@ -35,7 +52,7 @@ async def test_that_a_signal_before_the_landing_stops_the_flight_and_lands(tmp_p
         result = await asyncio.wait_for(app.run(), 30)
         assert result.reason == "signal: flight stopped"
         await _settle(follower, "LAND")
-        assert follower.sim.mode.name == "LAND" and "OFFBOARD" not in _modes(follower)
+        assert _land_kept(follower) and "OFFBOARD" not in _modes(follower)
         kinds = [e["kind"] for e in read_events(result.log_dir)]
         assert "shutdown_land" in kinds and kinds[-1] == "summary"
 
@@ -48,7 +65,7 @@ async def test_that_a_failure_after_take_off_lands_instead_of_leaving_it_hoverin
         result = await FlightApp(cfg, log_dir=tmp_path, start_gate=gate).run()
         assert result.reason.startswith("crash: RuntimeError")
         await _settle(follower, "LAND")
-        assert follower.sim.mode.name == "LAND"
+        assert _land_kept(follower)
 
 
 @pytest.mark.slow
@@ -75,8 +92,9 @@ async def test_that_a_slow_land_ack_is_not_overridden_by_the_loop_watchdog(tmp_p
         task.cancel()
         assert "SIGINT/SIGTERM" in result.reason
         await asyncio.sleep(1.0)
-        modes = _modes(follower)
-        assert "LAND" in modes and "HOLD" not in modes[modes.index("LAND"):]
+        # the watchdog's hold would take PX4 out of LAND in the air; the hold PX4 enters
+        # after its disarm on the ground is PX4's own (seen under load: LAND, then HOLD)
+        assert _land_kept(follower), follower.sim.events
         assert app.watchdog.fired == 0
 
 
@@ -105,7 +123,7 @@ async def test_that_an_abort_while_waiting_for_start_lands_instead_of_being_drop
         result = await _fly_with_command_at_start(cfg, tmp_path, "abort")
         assert result.reason == "operator abort before the landing started: land"
         await _settle(follower, "LAND")
-        assert follower.sim.mode.name == "LAND" and "OFFBOARD" not in _modes(follower)
+        assert _land_kept(follower) and "OFFBOARD" not in _modes(follower)
         texts = [e.get("text", "") for e in read_events(result.log_dir)]
         assert "operator: abort (before the landing started)" in texts
 
