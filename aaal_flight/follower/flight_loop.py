@@ -159,8 +159,8 @@ class FlightLoop:
         else:
             app._final_action = f"px4:{mode}"  # PX4's failsafe or a pilot: leave it theirs
         app.result.reason = app.result.reason or why
-        app._event("offboard_lost", text=f"PX4 left offboard (mode {mode}): flight ended, "
-                   "PX4 keeps its mode", mode=mode)
+        keeps = "" if app.watchdog.fired else ", PX4 keeps its mode"  # else the shutdown lands
+        app._event("offboard_lost", text=f"{why}: flight ended{keeps}", mode=mode)
         return True
 
     def _note_supervisor(self, out: SupervisorOutput) -> None:
