@@ -31,7 +31,7 @@ async def test_that_samples_queued_behind_a_blocked_loop_keep_their_vehicle_time
     async with link:
         await link.wait_until(lambda: len(got) > 50, 10.0, "attitude samples")
         n0 = len(got)
-        # the loop is busy until the stub thread (50 Hz) has sent 15 more: counted, not timed
+        # the loop is busy until the stub thread (50 Hz) has sent 16 more: counted, not timed
         # (under load a fixed 0.3 s held 3 samples, not 15: the suite under load, 24 Dec 2026)
         sent0, t_block = vehicle.sent["ATTITUDE_QUATERNION"], time.monotonic()
         while (vehicle.sent["ATTITUDE_QUATERNION"] - sent0 < 16
@@ -41,7 +41,7 @@ async def test_that_samples_queued_behind_a_blocked_loop_keep_their_vehicle_time
     # handled in one go once the loop woke (a starved machine spreads it over a few ms more)
     burst = [(t, a) for t, a in got[n0:] if a - got[n0][1] < 0.05]
     stamps = [t for t, _ in burst]
-    assert len(burst) >= 12  # 15 samples queued during the block
+    assert len(burst) >= 12  # 16 samples queued during the block (a few may miss the 50 ms)
     assert stamps == sorted(stamps)
     # on arrival they would all be stamped within milliseconds of each other, and of the
     # moment the loop woke up; these keep the times they were taken during the block
