@@ -195,9 +195,12 @@ async def test_that_offboard_loss_fails_safe_after_com_of_loss_t(stub):
         await wait_for(lambda: v.sim.mode is StubMode.LAND, 3.0, "land failsafe")
         loss = [e for e in v.sim.events if e.kind == "offboard_loss"]
         assert len(loss) == 1 and "LAND" in loss[0].detail
-        # fired COM_OF_LOSS_T after the last setpoint, not at once and not late
+        # fired COM_OF_LOSS_T after the last setpoint, not at once and not late: late by a
+        # physics step, or by the time a CPU-starved stub dropped (as a starved PX4 would be)
         last_sp = v.recorder.attitude_targets[-1].fields["t_s"]
-        assert loss[0].t_s - last_sp == pytest.approx(0.5, abs=0.1)
+        after = loss[0].t_s - last_sp
+        assert 0.5 < after <= 0.5 + 2 * stub.physics_dt_s + stub.dropped_s + 1e-9, \
+            (after, stub.dropped_s)
         assert await first(tel.subscribe_flight_mode(), 3.0,
                            lambda m: m == FlightMode.LAND) == FlightMode.LAND
 

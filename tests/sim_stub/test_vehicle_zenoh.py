@@ -118,7 +118,7 @@ async def test_that_frames_are_published_their_latency_after_capture_and_keep_it
             world.streams = ZenohStreams(pub_session, ["follower", "pad"],
                                          PoseStreamConfig(rate_hz=0.0),
                                          CameraStreamConfig(rate_hz=10.0, latency_s=0.1))
-            await wait_for(lambda: len(arrivals) >= 5, 10.0, "frames")
+            await wait_for(lambda: len(arrivals) >= 12, 10.0, "frames")
             world.streams.close()
             world.streams = None
             await asyncio.sleep(0)
@@ -131,5 +131,10 @@ async def test_that_frames_are_published_their_latency_after_capture_and_keep_it
         captures = [c for c, _ in arrivals]
     # never earlier than the latency (a lower bound: a busy machine only adds to it) …
     assert min(ages) >= 0.1 - 1e-3
-    # … and each frame still carries its own capture time, 0.1 s apart at 10 Hz
-    assert np.allclose(np.diff(captures), 0.1, atol=0.011)
+    # … and each frame still carries its own capture time: a new one per frame, 0.1 s apart
+    # at 10 Hz. A frame is captured at the first stub tick at or after its slot, so one late
+    # tick moves one capture time (two spacings, one up and one down: 0.115 then 0.09 on a
+    # loaded CI machine); the median spacing over 11 is the rate, whatever the load did
+    spacings = np.diff(captures)
+    assert np.all(spacings > 0)
+    assert np.median(spacings) == pytest.approx(0.1, abs=0.011)
