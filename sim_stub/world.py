@@ -66,7 +66,10 @@ class StubWorld:
                                                   v.cfg.name) for v in self.vehicles}
 
     def close_ulogs(self) -> None:
-        self.close_ulogs()
+        """Close every vehicle's ULog (done by :meth:`stop`; safe to call twice)."""
+        for rec in self.recorders.values():
+            rec.close()
+        self.recorders = {}
 
     def true_poses(self) -> list[TruePose]:
         """Every vehicle's true pose now (and the carrier's pad), stamped on the monotonic clock."""
@@ -105,9 +108,7 @@ class StubWorld:
         for v in self.vehicles:
             if v.transport is not None:
                 v.transport.close()
-        for rec in self.recorders.values():
-            rec.close()
-        self.recorders = {}
+        self.close_ulogs()
 
     async def __aenter__(self) -> StubWorld:
         await self.start()

@@ -315,8 +315,11 @@ async def _fly(link: VehicleLink, traj: CarrierConfig, cfg: CarrierFlightConfig,
             if sched.stopped(t_traj):
                 break
             s = sched.sample(t_traj)
+            # the acceleration is fed forward ahead of time: it is what PX4's attitude loop
+            # takes longest to produce (CarrierFlightConfig.accel_lead_s)
+            a_ff = sched.sample(t_traj + cfg.accel_lead_s).a_enu_m_s2
             after_ramp = sched.t_stop_s is None and t_traj >= traj.ramp_s
-            await loop.tick(s.p_enu_m, s.v_enu_m_s, s.a_enu_m_s2, measure=after_ramp,
+            await loop.tick(s.p_enu_m, s.v_enu_m_s, a_ff, measure=after_ramp,
                             extra={"t_traj_s": t_traj,
                                    "omega_rad_s": sched.carrier.omega_at(t_traj)
                                    if sched.t_stop_s is None else None})

@@ -4,7 +4,9 @@ before take-off (pure).
 :func:`validate_trajectory` refuses a radius ≤ 0, ω beyond the tilt-limited
 ``ω_max = √(g·tan θ_max / R)`` (a circle of radius R at rate ω needs the centripetal
 acceleration ω²R = g·tan θ), a speed beyond the vehicle's limit, a point of the whole plan
-(ramp up, cruise, ramp down) outside the geofence by its margin or outside the altitude bounds.
+(ramp up, cruise, ramp down) outside the geofence by its margin or outside the altitude bounds,
+and a point whose predicted stop (the in-flight fence check: lookahead, then braking) leaves
+the margin.
 """
 
 from __future__ import annotations
@@ -18,6 +20,7 @@ from aaal_flight.carrier.trajectory import PERIODIC_KINDS, default_duration_s, p
 from mocap.base.tomlconf import bounds, positive
 from mocap.scene.trajectory import CarrierConfig, CarrierSample, omega_max_rad_s
 from safety.config import FenceConfig
+from safety.geofence import check as fence_check
 from safety.geofence import inside_m
 
 G_M_S2 = 9.80665
@@ -53,6 +56,13 @@ class CarrierFlightConfig:
     of_loss_t_s: float = field(default=0.5, metadata=bounds(0.1, 5.0))
     of_loss_action: int = field(default=5, metadata=bounds(0, 7))
     check_dt_s: float = field(default=0.02, metadata=bounds(0.001, 1.0))
+    # the acceleration setpoint is the plan's this much later: PX4 turns an acceleration
+    # setpoint into one flown only through its attitude loop (≈ 1/MC_ROLL_P = 0.15 s at the
+    # defaults, with motor lag), and on a circle a lagging acceleration has a component along
+    # the velocity: the carrier speeds up and spirals out (on the stub's PX4 plant at
+    # R = 1 m, 2 rad/s: r 1.31 m at 2.60 m/s without a lead, 1.01–1.02 m at 2.02 m/s with
+    # 0.12 s, 0.81 m with 0.2 s; docs/design-notes.md "The carrier's circle at 2 rad/s")
+    accel_lead_s: float = field(default=0.12, metadata=bounds(0.0, 0.5))
     limits: CarrierLimits = field(default_factory=CarrierLimits)
     fence: FenceConfig = field(default_factory=FenceConfig)
 
@@ -140,6 +150,17 @@ def _path_problems(samples: list[CarrierSample], cfg: CarrierFlightConfig,
         if "fence" not in found and not d >= fence.margin_m:
             found["fence"] = (f"path leaves the fence (with its {fence.margin_m:g} m margin) "
                               f"{where}: {d:+.2f} m inside")
+        # the check the flight itself runs at every tick (flight._Loop.tick): a plan whose
+        # stop point leaves the margin would abort in flight (the carrier holds, the pad
+        # slows under a landing follower), so it is refused here, before take-off
+        vx, vy, vz = (float(c) for c in s.v_enu_m_s)
+        fs = fence_check(fence, x, y, z, vx, vy, vz)
+        if "stop" not in found and fs.conflict:
+            found["stop"] = (f"path's predicted stop (lookahead {fence.lookahead_s:g} s, "
+                             f"braking at {fence.brake_accel_m_s2:g} m/s²) leaves the fence "
+                             f"(with its {fence.margin_m:g} m margin) {where}: "
+                             f"{fs.predicted_inside_m:+.2f} m inside; the flight would abort "
+                             "there (a larger fence, a smaller ω·R or the circle moved inward)")
         if "alt" not in found and not lim.altitude_min_m <= z <= lim.altitude_max_m:
             found["alt"] = (f"altitude {z:.2f} m outside [{lim.altitude_min_m:g}, "
                             f"{lim.altitude_max_m:g}] m {where}")
@@ -153,4 +174,6 @@ def _path_problems(samples: list[CarrierSample], cfg: CarrierFlightConfig,
         if "tilt" not in found and tilt > tilt_max:
             found["tilt"] = (f"acceleration needs a tilt of {math.degrees(tilt):.1f}° beyond "
                              f"the limit {lim.tilt_max_deg:g}° {where}")
+    if "fence" in found:
+        found.pop("stop", None)  # the path itself leaves: that is the one fence message
     return list(found.values())

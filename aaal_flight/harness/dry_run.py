@@ -50,6 +50,7 @@ from typing import Literal
 
 import numpy as np
 
+from aaal_flight.carrier.plan import CarrierFlightConfig
 from aaal_flight.follower.app import FlightApp, FlightResult
 from aaal_flight.follower.config import FlightConfig, load_flight_config
 from aaal_flight.harness import machine_load
@@ -280,6 +281,14 @@ def flight_config(opts: DryRunOptions, app_port: int, zenoh_port: int) -> Flight
     return load_flight_config(opts.config, ov + list(opts.overrides))
 
 
+def carrier_flight_config(cfg: FlightConfig) -> CarrierFlightConfig:
+    """The carrier flies in the follower's arena: one fence for both (the follower's
+    ``safety.fence``). With the carrier's own default (a ±3 m box) the circle at 2 rad/s,
+    whose centre is 1 m off the arena's, had its predicted stop leave the margin 2.5 s into
+    the ramp: the carrier aborted into Hold and the pad braked under the landing follower."""
+    return CarrierFlightConfig(fence=cfg.safety.fence)
+
+
 def carrier_path(traj: CarrierConfig, n: int = 200) -> np.ndarray:
     c = Carrier(traj)
     period = 2 * math.pi / traj.omega_rad_s if traj.omega_rad_s > 0 else 1.0
@@ -289,7 +298,6 @@ def carrier_path(traj: CarrierConfig, n: int = 200) -> np.ndarray:
 async def dry_run(opts: DryRunOptions, progress: Callable[[str], None] = lambda s: None
                   ) -> DryRunResult:
     from aaal_flight.carrier.flight import FlightSignals, fly_carrier
-    from aaal_flight.carrier.plan import CarrierFlightConfig
     from aaal_flight.edges.vehicle_link import VehicleLinkConfig
 
     meter = machine_load.start()
@@ -329,7 +337,7 @@ async def dry_run(opts: DryRunOptions, progress: Callable[[str], None] = lambda 
         carrier_task = asyncio.create_task(fly_carrier(
             VehicleLinkConfig(url=f"udpin://127.0.0.1:{carrier_app_port}",
                               system_id=CARRIER_SYSTEM_ID), traj,
-            CarrierFlightConfig(), duration_s=opts.timeout_s, signals=signals,
+            carrier_flight_config(cfg), duration_s=opts.timeout_s, signals=signals,
             on_event=on_carrier_event), name="carrier-flight")
 
     async def gate() -> None:
@@ -414,6 +422,11 @@ async def dry_run(opts: DryRunOptions, progress: Callable[[str], None] = lambda 
             flight.landed = False
             flight.reason = ("the stub world reports a crash: "
                              + (crash[-1].get("detail", "") if crash else "?"))
+    # a carrier that aborted (Hold) moved the pad as no landing plan expects: say so, the
+    # follower's own reason (the pad lost, a late approach) is only the consequence
+    if not flight.landed and carrier_out.get("outcome") == "aborted":
+        flight.reason = (f"{flight.reason} (after the carrier's flight aborted: "
+                         f"{carrier_out.get('reason', '?')})")
     return DryRunResult(flight=flight, carrier=carrier_out, stub=stub.final,
                         preflight=preflight,
                         machine=meter.stop() if meter is not None else None)

@@ -27,3 +27,17 @@ def test_that_pyulog_reads_back_what_the_writer_wrote(tmp_path):
     (msg,) = u.logged_messages
     assert msg.timestamp == 9000 and msg.message.startswith("offboard_loss")
     assert not u.file_corruption
+
+
+def test_that_the_worlds_ulogs_close_into_files_pyulog_reads(tmp_path):
+    from sim_stub.vehicle_config import default_configs
+    from sim_stub.world import StubWorld
+
+    world = StubWorld(default_configs(2))
+    world.record_ulog(tmp_path)
+    world.step(0.005, 0.005)  # one physics step: each recorder has its first sample
+    world.close_ulogs()
+    world.close_ulogs()  # closing twice is no error (stop() closes them too)
+    assert world.recorders == {}
+    for name in ("follower", "carrier"):
+        assert not ULog(str(tmp_path / f"{name}.ulg")).file_corruption

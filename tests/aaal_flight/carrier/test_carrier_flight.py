@@ -9,7 +9,6 @@ radial RMS ≤ 5 cm (max ≤ 10 cm), along-track RMS ≤ 8 cm (max ≤ 15 cm), h
 from __future__ import annotations
 
 import asyncio
-import time
 from dataclasses import replace
 
 import numpy as np
@@ -45,20 +44,25 @@ def link_to(carrier) -> VehicleLinkConfig:
     return VehicleLinkConfig(url=carrier.mavsdk_url, system_id=carrier.cfg.system_id)
 
 
-async def _sample_truth(vehicle, out: list, period_s: float = 0.02) -> None:
+async def _sample_truth(world, out: list, period_s: float = 0.02) -> None:
+    """The carrier's true position, stamped with the stub's physics time (not the time this
+    task happened to run: after a stall it would pair an old position with a new time)."""
     while True:
-        out.append((time.monotonic(), vehicle.sim.state.p_enu_m.copy()))
+        pose = next(p for p in world.true_poses() if p.body == "carrier")
+        if not out or pose.t_mono_s > out[-1][0]:
+            out.append((pose.t_mono_s, pose.p_enu_m))
         await asyncio.sleep(period_s)
 
 
-@pytest.mark.parametrize("omega, end_by", [(0.6, "land command"), (1.0, "duration")])
+@pytest.mark.parametrize("omega, end_by", [(0.6, "land command"), (1.0, "duration"),
+                                           (2.0, "duration")])
 async def test_that_the_flown_circle_matches_the_commanded_one(omega, end_by):
     traj = replace(CIRCLE, omega_rad_s=omega)
     fly_s = 7.0  # trajectory time: 2 s ramp + 5 s at full ω
     async with running_stub(vehicles=2, gps=True) as world:
         carrier = world.vehicle("carrier")
         truth: list = []
-        sampler = asyncio.create_task(_sample_truth(carrier, truth))
+        sampler = asyncio.create_task(_sample_truth(world, truth))
         signals = FlightSignals()
         signals.start.set()
         loop = asyncio.get_running_loop()
@@ -67,9 +71,15 @@ async def test_that_the_flown_circle_matches_the_commanded_one(omega, end_by):
             if kind == "flying" and end_by == "land command":
                 loop.call_later(fly_s, signals.land.set)
 
+        sent: list[tuple[float, float]] = []  # (trajectory time, commanded speed)
+
+        def on_state(state: dict) -> None:
+            if state["phase"] in ("flying", "stopping"):
+                sent.append((state["t_traj_s"], float(np.linalg.norm(state["v_sp_enu_m_s"]))))
+
         res = await fly_carrier(link_to(carrier), traj, FLIGHT,
                                 duration_s=None if end_by == "land command" else fly_s,
-                                signals=signals, on_event=on_event)
+                                signals=signals, on_event=on_event, on_state=on_state)
         sampler.cancel()
         assert res.outcome == "landed", res
         assert carrier.sim.landed and not carrier.sim.crashed
@@ -82,20 +92,29 @@ async def test_that_the_flown_circle_matches_the_commanded_one(omega, end_by):
         win = (t >= RAMP_S) & (t <= fly_s)
         assert win.sum() > 150  # ~5 s at 50 Hz
         radial, along = circle_errors(traj, t[win], p[win])
-        assert np.sqrt(np.mean(radial ** 2)) <= 0.05 and np.max(np.abs(radial)) <= 0.10
-        assert np.sqrt(np.mean(along ** 2)) <= 0.08 and np.max(np.abs(along)) <= 0.15
+        # a stub starved of CPU drops simulated time: the carrier then really lags the
+        # setpoints (on the wall clock) by what it dropped, and only the maxima may show it
+        lag_m = omega * 1.0 * world.dropped_s
+        assert np.sqrt(np.mean(radial ** 2)) <= 0.05 and np.max(np.abs(radial)) <= 0.10 + lag_m
+        assert np.sqrt(np.mean(along ** 2)) <= 0.08 and np.max(np.abs(along)) <= 0.15 + lag_m
         assert np.max(np.abs(p[win, 2] - 1.5)) <= 0.05
         # the carrier really went round: the phase advanced by ω over the window
         ang = np.unwrap(np.arctan2(p[win, 1], p[win, 0]))
-        assert ang[-1] - ang[0] == pytest.approx(omega * (t[win][-1] - t[win][0]), rel=0.05)
+        assert ang[-1] - ang[0] == pytest.approx(omega * (t[win][-1] - t[win][0]),
+                                                    rel=0.05, abs=omega * world.dropped_s)
 
         # the setpoints on the wire: p+v+a+yaw, and the speed ramps from rest, never steps
         sps = [r for r in carrier.recorder.position_targets if r.t_mono_s >= res.t0_mono_s]
         assert all(r.fields["type_mask"] == 2048 for r in sps)
         speeds = np.array([np.linalg.norm(r.fields["v_enu_m_s"]) for r in sps])
-        assert speeds[0] < 0.05
-        assert np.max(np.abs(np.diff(speeds))) < 0.1  # a step to ωR would be 0.6–1 m/s
         assert speeds.max() == pytest.approx(omega * 1.0, rel=0.02)
+        # never a step: between two setpoints the speed changes by at most the ramps' rate
+        # times the trajectory time between them (a loaded machine stretches that time; a
+        # step to ωR would be 0.6–2 m/s in one 20 ms period)
+        t_sp, v_sp = np.array(sent).T
+        assert v_sp[0] < 0.05
+        rate = omega * 1.0 / min(RAMP_S, FLIGHT.stop_ramp_s)
+        assert np.all(np.abs(np.diff(v_sp)) <= rate * np.diff(t_sp) + 0.01)
 
 
 async def test_that_an_abort_stops_the_carrier_into_hold():

@@ -84,6 +84,18 @@ def test_that_a_path_outside_the_fence_margin_is_refused():
     assert validate_trajectory(replace(line, length_m=4.0), CFG) == []
 
 
+def test_that_a_path_whose_predicted_stop_leaves_the_fence_is_refused():
+    # the camera dry run's circle (centre 1 m off the box's, R = 1 m): every point lies
+    # 0.7 m inside the margin, but at 2 rad/s the stop point of the flight's own fence check
+    # (0.3 s on, then braking at 2.5 m/s²) leaves it, and the flight aborted there, 2.5 s in
+    off_centre = replace(CIRCLE, center_enu_m=(-1.0, 0.0, 1.0), omega_rad_s=2.0, ramp_s=3.0)
+    problems = validate_trajectory(off_centre, CFG)
+    assert len(problems) == 1 and "predicted stop" in problems[0], problems
+    assert validate_trajectory(replace(off_centre, omega_rad_s=1.5), CFG) == []
+    bigger = replace(CFG, fence=replace(CFG.fence, x_min_m=-4.0, x_max_m=4.0))
+    assert validate_trajectory(off_centre, bigger) == []
+
+
 def test_that_the_ramp_down_after_the_duration_is_checked_too():
     # the circle fits, but a line stopped by its brake after the duration runs further
     line = CarrierConfig(kind="line", center_enu_m=(-2.5, 0.0, 1.5), speed_m_s=2.0,

@@ -100,14 +100,15 @@ def test_that_jumps_flips_and_future_stamps_never_reach_ekf2_over_zenoh() -> Non
         assert wait_until(lambda: pub.matched, 5.0)
         bad = {"jump": dict(p=(8.0, 0.0, 1.0)), "flip": dict(q=tuple(quat_from_yaw(math.pi))),
                "future": dict(dt=30.0)}
+        t0 = time.monotonic()  # stamps on a fixed schedule (test_own_pose says why)
         for k in range(12):
-            t = time.monotonic()
+            t = t0 + 0.02 * k
             kind = (None, "jump", "flip", "future")[k % 4]
             kw = bad.get(kind, {}) if kind else {}
             pub.publish(t + kw.get("dt", 0.0), kw.get("p", (1.0, 0.0, 1.0)),
                         kw.get("q", (1.0, 0.0, 0.0, 0.0)))
             time.sleep(0.02)
-            o = fwd.due(time.monotonic())
+            o = fwd.due(t + 0.02)
             if o is not None:
                 forwarded.append(o)
         assert wait_until(lambda: sub.body_counters("follower").received >= 12, 5.0)

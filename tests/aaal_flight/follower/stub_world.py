@@ -9,6 +9,13 @@ from mocap.streams.zenoh_io import loopback_config, open_session
 from sim_stub.world import running_stub
 from sim_stub.world_streams import PoseStreamConfig, ZenohStreams
 
+# For tests whose subject is not the loop watchdog but that need a whole landing (the log,
+# the live view, the ground link, the ULog): a CPU-starved process stalls its control loop
+# for 0.25–0.3 s now and then (measured under load, docs/testing.md), which is the
+# watchdog's bound (landing.loop_freeze_s): its hold, right as it is, ended those flights
+# unlanded. The watchdog's own tests keep the shipped bound.
+NOT_THE_WATCHDOG = ("landing.loop_freeze_s=1.0",)
+
 
 @contextlib.asynccontextmanager
 async def in_process_world(*overrides: str, gps: bool = True,

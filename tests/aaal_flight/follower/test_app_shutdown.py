@@ -74,11 +74,14 @@ async def test_that_a_slow_land_ack_is_not_overridden_by_the_loop_watchdog(tmp_p
     orig_land = vehicle_link.VehicleLink.land
 
     async def slow_land(self):
-        await orig_land(self)  # PX4 accepted LAND, but the ack reaches us 0.4 s later
-        await asyncio.sleep(0.4)
+        await orig_land(self)  # PX4 accepted LAND, but the ack reaches us 1.5 s later
+        await asyncio.sleep(1.5)
 
     monkeypatch.setattr(vehicle_link.VehicleLink, "land", slow_land)
-    async with in_process_world() as (cfg, follower):
+    # the watchdog at 1.0 s (not 0.25): a loaded machine's stall in the flight before must
+    # not fire it; the 1.5 s ack is still longer, so a watchdog that does not stand down
+    # during the shutdown fires in it
+    async with in_process_world("landing.loop_freeze_s=1.0") as (cfg, follower):
         app = FlightApp(cfg, log_dir=tmp_path)
 
         async def sigint_in_the_loop():

@@ -10,7 +10,7 @@ import pytest
 from aaal_flight.follower.app import FlightApp
 from aaal_flight.ground.schema import CommandKind, command_payload
 from aaal_flight.log.reader import iter_messages
-from tests.aaal_flight.follower.stub_world import in_process_world
+from tests.aaal_flight.follower.stub_world import NOT_THE_WATCHDOG, in_process_world
 
 from .conftest import Broker
 from .test_link_broker import OP, operator
@@ -21,7 +21,8 @@ async def test_that_the_ground_link_traffic_is_in_the_flight_log(broker: Broker,
     link = broker.link_config()
     async with in_process_world("ground.enabled=true", f"ground.port={broker.port}",
                                 f'ground.vehicle_id="{link.vehicle_id}"',
-                                f'ground.password_file="{link.password_file}"') as (cfg, _):
+                                f'ground.password_file="{link.password_file}"',
+                                *NOT_THE_WATCHDOG) as (cfg, _):
         app = FlightApp(cfg, log_dir=tmp_path)
         async with operator(broker) as op:
             flight = asyncio.create_task(app.run())

@@ -10,7 +10,14 @@ from pathlib import Path
 
 import pytest
 
-from aaal_flight.harness.dry_run import DryRunOptions, carrier_config, dry_run
+from aaal_flight.carrier.plan import validate_trajectory
+from aaal_flight.harness.dry_run import (
+    DryRunOptions,
+    carrier_config,
+    carrier_flight_config,
+    dry_run,
+    flight_config,
+)
 from aaal_flight.log.reader import iter_messages
 from aaal_flight.log.replay import replay
 from aaal_flight.log.writer import read_events, read_ticks
@@ -152,3 +159,14 @@ def test_that_every_estimator_and_compensator_is_offered_by_the_cli():
         for kind in typing.get_args(typing.get_type_hints(cls)["kind"]):
             args = p.parse_args(["dry-run", flag, kind])
             assert getattr(args, flag[2:]) == kind
+
+
+@pytest.mark.parametrize("omega", [1.0, 1.5, 2.0])
+def test_that_the_carrier_flies_in_the_followers_arena_and_its_plan_fits(omega):
+    """One fence for both vehicles; with the carrier's own ±3 m box, the 2 rad/s camera
+    circle's predicted stop left the margin and the carrier aborted mid-landing."""
+    opts = DryRunOptions(source="camera", omega_rad_s=omega)
+    cfg = flight_config(opts, app_port=1, zenoh_port=2)
+    carrier = carrier_flight_config(cfg)
+    assert carrier.fence == cfg.safety.fence
+    assert validate_trajectory(carrier_config(opts), carrier, opts.timeout_s) == []

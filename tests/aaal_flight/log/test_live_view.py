@@ -10,7 +10,7 @@ import websockets
 
 from aaal_flight.follower.app import FlightApp
 from aaal_flight.log.reader import iter_messages
-from tests.aaal_flight.follower.stub_world import in_process_world
+from tests.aaal_flight.follower.stub_world import NOT_THE_WATCHDOG, in_process_world
 
 WANT = {"/aaal/tick", "/follower/pose", "/aaal/events"}
 
@@ -52,7 +52,8 @@ async def _watch(port, got: dict[str, list], channels: dict[int, dict],
 async def test_that_a_websocket_client_receives_the_flight_live(tmp_path):
     got: dict[str, list] = {}
     channels: dict[int, dict] = {}
-    async with in_process_world("log.live.enabled=true", "log.live.port=0") as (cfg, _):
+    async with in_process_world("log.live.enabled=true", "log.live.port=0",
+                                *NOT_THE_WATCHDOG) as (cfg, _):
         app = FlightApp(cfg, log_dir=tmp_path)
         watcher = asyncio.create_task(_watch(lambda: app.live and app.live.port, got,
                                              channels))

@@ -34,8 +34,12 @@ async def test_that_only_checked_follower_samples_are_logged_and_the_refused_cou
     sent = []
     try:
         assert wait_until(lambda: pub.matched, 5.0)
+        # capture stamps on a fixed 50 Hz schedule, never ahead of the clock (each turn
+        # sleeps 0.02 s or more): the flip is then always judged 0.04 s after the last good
+        # sample (a turn rate 78 rad/s), not after however long a loaded machine stalled
+        t0 = time.monotonic()
         for k in range(20):
-            t = time.monotonic()
+            t = t0 + 0.02 * k
             kind = (None, "jump", "flip", "future")[k % 4]
             p = (8.0, 0.0, 1.0) if kind == "jump" else (1.0 + 0.001 * k, 0.0, 1.0)
             q = tuple(quat_from_yaw(math.pi)) if kind == "flip" else (1.0, 0.0, 0.0, 0.0)

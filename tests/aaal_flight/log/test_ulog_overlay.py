@@ -12,13 +12,13 @@ from aaal_flight.follower.app import FlightApp
 from aaal_flight.log import ulog_overlay
 from aaal_flight.log.reader import iter_messages
 from aaal_flight.log.ulog_overlay import overlay, read_ulog
-from tests.aaal_flight.follower.stub_world import in_process_world
+from tests.aaal_flight.follower.stub_world import NOT_THE_WATCHDOG, in_process_world
 
 
 @pytest.mark.slow
 async def test_that_the_stubs_ulog_lines_up_with_the_flight_log(tmp_path):
     ulog_dir = tmp_path / "px4"
-    async with in_process_world(ulog_dir=ulog_dir) as (cfg, follower):
+    async with in_process_world(*NOT_THE_WATCHDOG, ulog_dir=ulog_dir) as (cfg, follower):
         result = await FlightApp(cfg, log_dir=tmp_path / "logs").run()
     assert result.landed, result.reason
     log_dir = result.log_dir
