@@ -130,6 +130,9 @@ class RowResult:
     log_dir: str = ""
     wall_s: float = 0.0
     retried_after: list[str] = field(default_factory=list)  # a first attempt never injected
+    # simulated time the stub world dropped, CPU-starved (its final stats): a PX4 reaction
+    # may come that much later on the wall clock; 0 on an unloaded machine
+    stub_dropped_s: float = 0.0
 
     def as_dict(self) -> dict[str, Any]:
         return dataclasses.asdict(self)

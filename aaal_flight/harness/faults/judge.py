@@ -112,6 +112,7 @@ def judge(spec: FaultSpec, res: RowResult, view: VehicleView, t_inject: float | 
     from aaal_flight.log.writer import read_events
     events = read_events(res.log_dir) if res.log_dir else []
     res.problems += stub_crashes(stub_final or {})
+    res.stub_dropped_s = float((stub_final or {}).get("dropped_s", 0.0) or 0.0)
     obs = sorted(_app_observations(events) + view.changes)
     res.end_state = _end_state(view)
     if t_inject is None:
@@ -130,8 +131,13 @@ def judge(spec: FaultSpec, res: RowResult, view: VehicleView, t_inject: float | 
     else:
         res.reaction_time_s = max(0.0, hit[0])
         res.observed_action = hit[1]
-        if hit[0] > spec.bound_s:
-            res.problems.append(f"{hit[1]} after {hit[0]:.3f} s > bound {spec.bound_s:g} s")
+        # PX4's reactions are timed on the stub's simulated clock: a stub that dropped time
+        # (starved of CPU) reacts that much later on the wall clock, through no fault of the
+        # app's; the time it dropped is allowed and the row says so
+        late_s = res.stub_dropped_s if hit[1].startswith("px4:") else 0.0
+        if hit[0] > spec.bound_s + late_s:
+            res.problems.append(f"{hit[1]} after {hit[0]:.3f} s > bound {spec.bound_s:g} s"
+                                + (f" + {late_s:.3f} s the stub dropped" if late_s else ""))
     for dt, o in after:
         if o in spec.avoid:
             res.problems.append(f"{o} at +{dt:.2f} s")

@@ -31,13 +31,21 @@ async def test_that_offboard_attitude_flies_and_a_silent_loop_trips_px4s_failsaf
             assert link.telemetry.flight_mode == "OFFBOARD"
             # 0.2 rad roll to the left in FLU (about +x): the body y axis tilts up
             roll = np.array([np.cos(0.1), np.sin(0.1), 0.0, 0.0])
-            for _ in range(80):
+            def rolled() -> bool:
+                return bool(np.isclose(quat_to_rotmat(link.telemetry.q_wxyz)[2, 1],
+                                       np.sin(0.2), atol=0.03))
+
+            # streamed until the vehicle has followed (0.8 s on an idle machine), not for a
+            # fixed 0.8 s of wall time that a starved stub may have simulated only half of
+            t_end = asyncio.get_running_loop().time() + 5.0
+            for k in range(10_000):
                 link.send_attitude(roll, 0.5)
                 await asyncio.sleep(0.01)
+                if (k >= 80 and rolled()) or asyncio.get_running_loop().time() > t_end:
+                    break
             got = stub.recorder.attitude_targets[-1].fields["q_enu_flu_wxyz"]
             assert np.allclose(got, roll, atol=1e-6)  # ENU/FLU → NED/FRD → back, exactly
-            assert np.isclose(quat_to_rotmat(link.telemetry.q_wxyz)[2, 1], np.sin(0.2),
-                              atol=0.03)  # and the vehicle followed it (telemetry, ENU)
+            assert rolled()  # and the vehicle followed it (telemetry, ENU)
             # stop sending: no MAVSDK resender keeps it alive; COM_OF_LOSS_T = 0.5 s → the
             # shipped COM_OBL_RC_ACT, hold (docs/safety.md: never a land onto the moving pad)
             await link.wait_until(lambda: link.telemetry.flight_mode == "HOLD", 3.0,

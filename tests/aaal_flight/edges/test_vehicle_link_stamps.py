@@ -37,11 +37,13 @@ async def test_that_samples_queued_behind_a_blocked_loop_keep_their_vehicle_time
         while (vehicle.sent["ATTITUDE_QUATERNION"] - sent0 < 16
                and time.monotonic() - t_block < 10.0):
             time.sleep(0.01)
+        t_unblock = time.monotonic()
         await asyncio.sleep(0.05)
-    # handled in one go once the loop woke (a starved machine spreads it over a few ms more)
-    burst = [(t, a) for t, a in got[n0:] if a - got[n0][1] < 0.05]
+    # the samples taken during the block and handled after it (however slowly a starved
+    # machine then handles them: no window of wall time)
+    burst = [(t, a) for t, a in got[n0:] if t < t_unblock <= a]
     stamps = [t for t, _ in burst]
-    assert len(burst) >= 12  # 16 samples queued during the block (a few may miss the 50 ms)
+    assert len(burst) >= 12, (len(burst), got[n0:])  # 16 sent during the block
     assert stamps == sorted(stamps)
     # on arrival they would all be stamped within milliseconds of each other, and of the
     # moment the loop woke up; these keep the times they were taken during the block

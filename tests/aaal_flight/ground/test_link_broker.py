@@ -107,7 +107,9 @@ async def test_that_telemetry_and_events_arrive_at_the_operator(broker: Broker) 
             link.publish_telemetry({"q": 1, "e_p_m": [0.1 * i, 0.0, 1.0], "armed": True},
                                    t_s=1.0 + 0.01 * i)
             await asyncio.sleep(0.01)
-        tel = await op.wait_for("telemetry", lambda d: d["state"]["e_p_m"][0] > 0.1)
+        # the last sample the rate limit lets through (i = 20, app time 1.2 s): waiting for
+        # an earlier one left the count to how fast the broker was
+        tel = await op.wait_for("telemetry", lambda d: d["state"]["e_p_m"][0] >= 1.9)
         ev = await op.wait_for("event", lambda d: d["kind"] == "mode_change")
     assert tel["v"] == 1 and tel["vehicle"] == "test1" and tel["state"]["q"] == 1
     assert ev["data"] == {"from": "POSCTL"} and ev["text"] == "OFFBOARD"

@@ -53,12 +53,28 @@ async def test_that_a_mocap_dry_run_lands_on_the_circling_carrier(tmp_path):
     res = await dry_run(DryRunOptions(source="mocap", compensator="shc", omega_rad_s=0.6,
                                       log_dir=str(tmp_path)))
     f = res.flight
+    follower = next(v for v in res.stub["vehicles"] if v["name"] == "follower")
+    assert not follower["crashed"], follower
+    # the logged inputs through the same tick again: the setpoints to the last bit (on any
+    # machine: the replay does not depend on its speed)
+    same = replay(f.log_dir)
+    assert same.ticks == f.ticks and same.measurements > 0
+    assert same.max_setpoint_diff <= 1e-9 and same.setpoints_missing == 0
+    other = replay(f.log_dir, ["controller.estimator.kind=aise"])
+    assert other.ticks == f.ticks and other.max_setpoint_diff > 1e-4
+    if res.loaded and not f.landed:
+        # others took the CPU: the landing is no verdict on the app (docs/testing.md), a safe
+        # end is — its supervisor's or its loop watchdog's, PX4 landing or holding
+        assert f.reason.startswith(("abort:", "PX4 left offboard")), f.reason
+        assert follower["mode"] in ("LAND", "HOLD") or not follower["armed"], follower
+        warnings.warn(f"mocap dry run on a loaded machine ({res.machine.foreign_cores:.2f} "
+                      f"cores taken by others): not landed ({f.reason})", stacklevel=1)
+        return
     assert f.landed, f.reason
     assert f.touchdown_error_m <= 0.15 and abs(f.touchdown_vz_m_s) <= 1.0
     assert res.carrier["outcome"] == "landed"
-    # the stub world's own verdict (its final stats on SIGINT): no crash, follower disarmed
-    follower = next(v for v in res.stub["vehicles"] if v["name"] == "follower")
-    assert not follower["crashed"] and not follower["armed"]
+    # the stub world's own verdict (its final stats on SIGINT): follower disarmed
+    assert not follower["armed"]
     ticks = read_ticks(f.log_dir)
     assert ticks["q"][-1] == 2 and len(ticks["t_s"]) == f.ticks
     kinds = [e["kind"] for e in read_events(f.log_dir)]
@@ -72,12 +88,6 @@ async def test_that_a_mocap_dry_run_lands_on_the_circling_carrier(tmp_path):
     n_own = sum(1 for _ in iter_messages(f.log_dir, ["/follower/mocap"]))
     assert n_own == f.follower_mocap["logged"] > 5 * f.ticks // 10, f.follower_mocap
     _check_layouts_against(f.log_dir)
-    # the logged inputs through the same tick again: the setpoints to the last bit
-    same = replay(f.log_dir)
-    assert same.ticks == f.ticks and same.measurements > 0
-    assert same.max_setpoint_diff <= 1e-9 and same.setpoints_missing == 0
-    other = replay(f.log_dir, ["controller.estimator.kind=aise"])
-    assert other.ticks == f.ticks and other.max_setpoint_diff > 1e-4
 
 
 @pytest.mark.slow

@@ -16,7 +16,8 @@ async def test_that_the_fault_leads_to_its_action_in_time(fault, q, tmp_path):
     row = await run_row(spec, q, MatrixOptions(log_dir=str(tmp_path)))
     assert row.reaction_time_s is not None, row.problems
     assert row.observed_action in spec.accept, row.observations
-    assert row.reaction_time_s <= spec.bound_s, row.observations
+    late_s = row.stub_dropped_s if row.observed_action.startswith("px4:") else 0.0
+    assert row.reaction_time_s <= spec.bound_s + late_s, (row.observations, late_s)
     assert row.end_state in spec.end_states, row.problems
     assert row.log_complete, row.problems
     assert row.passed, row.problems

@@ -8,9 +8,10 @@ import time
 
 from pymavlink.dialects.v20 import common as mavlink
 
+from aaal_flight.harness.faults.catalogue import FaultSpec, RowResult
 from aaal_flight.harness.faults.injectors import CarrierDrag
-from aaal_flight.harness.faults.judge import check_log
-from aaal_flight.harness.faults.relay import MavlinkRelay
+from aaal_flight.harness.faults.judge import check_log, judge
+from aaal_flight.harness.faults.relay import MavlinkRelay, VehicleView
 from aaal_flight.log.writer import FLIGHT, FlightLog
 from mocap.base.ports import free_udp_port
 
@@ -85,9 +86,13 @@ def test_that_the_carrier_drag_moves_position_setpoints_after_activation():
     msg = mavlink.MAVLink(None).parse_buffer(raw)[0]
     assert drag(msg) is None  # not active: unchanged
     drag.t_active = time.monotonic() - 2.0
+    t_before = time.monotonic()
     out = mavlink.MAVLink(None).parse_buffer(drag(msg))[0]
+    t_after = time.monotonic()
     assert out.x == 1.0  # north unchanged
-    assert 3.9 < out.y < 4.2  # east + ~2 m
+    # east + 1 m/s × the time since activation, read between the two clock readings
+    lo, hi = 2.0 + (t_before - drag.t_active), 2.0 + (t_after - drag.t_active)
+    assert lo - 1e-3 <= out.y <= hi + 1e-3, (lo, out.y, hi)
     assert out.vy == 1.0
     assert out.get_srcSystem() == 245
 
@@ -133,3 +138,24 @@ def test_that_a_kill_right_at_offboard_entry_may_leave_no_ticks(tmp_path):
     assert any("no ticks logged" in p and "before the kill" in p
                for p in check_log(str(tmp_path / "k"), killed=True, t_kill_s=2.0))
     assert any("no ticks logged" in p for p in check_log(str(tmp_path / "k"), killed=False))
+
+
+def test_that_a_px4_reaction_late_by_what_the_stub_dropped_is_allowed_and_no_more(tmp_path):
+    ev = [{"t_s": 1.0, "kind": "offboard"}, {"t_s": 3.0, "kind": "land"},
+          {"t_s": 3.1, "kind": "summary"}]
+    _write_log(tmp_path, ev, [1.0 + 0.01 * i for i in range(201)])
+    spec = FaultSpec("link_loss", "t", "HOLD", ("px4:HOLD",), 0.75)
+
+    def row(dropped_s: float, t_hold: float) -> RowResult:
+        res = RowResult("link_loss", 1, "HOLD", 0.75, log_dir=str(tmp_path))
+        view = VehicleView(mode="HOLD", armed=True, landed_state=2,
+                           changes=[(2.0 + t_hold, "px4:HOLD")])
+        judge(spec, res, view, 2.0, {}, killed=False, stub_final={"dropped_s": dropped_s})
+        return res
+
+    assert row(0.0, 0.7).passed
+    late = row(0.0, 0.9)  # 0.15 s past the bound on a stub that dropped nothing: a failure
+    assert not late.passed and any("> bound 0.75 s" in p for p in late.problems)
+    starved = row(0.2, 0.9)  # the stub dropped 0.2 s: PX4's clock ran that much behind
+    assert starved.passed and starved.stub_dropped_s == 0.2, starved.problems
+    assert not row(0.1, 0.9).passed

@@ -105,6 +105,14 @@ async def test_that_the_followers_samples_never_reach_the_carrier_measurements(t
             await asyncio.sleep(0.02)
             meas += src.drain()
             own.drain()
+        # every garbage payload counted before the counts are read (Zenoh's thread may still
+        # be delivering the last ones on a loaded machine)
+        for _ in range(500):
+            if own.counters()["malformed"] >= 20:
+                break
+            await asyncio.sleep(0.01)
+        meas += src.drain()
+        own.drain()
         status = src.status()
     finally:
         feeder.cancel()
