@@ -289,6 +289,15 @@ def carrier_flight_config(cfg: FlightConfig) -> CarrierFlightConfig:
     return CarrierFlightConfig(fence=cfg.safety.fence)
 
 
+def reason_with_carrier(reason: str, landed: bool, carrier_out: dict) -> str:
+    """The flight's reason, with the carrier's abort when there was one: a carrier that aborted
+    (Hold) moved the pad as no landing plan expects, and the follower's own reason (the pad
+    lost, a late approach) is then only the consequence."""
+    if landed or carrier_out.get("outcome") != "aborted":
+        return reason
+    return f"{reason} (after the carrier's flight aborted: {carrier_out.get('reason', '?')})"
+
+
 def carrier_path(traj: CarrierConfig, n: int = 200) -> np.ndarray:
     c = Carrier(traj)
     period = 2 * math.pi / traj.omega_rad_s if traj.omega_rad_s > 0 else 1.0
@@ -422,11 +431,7 @@ async def dry_run(opts: DryRunOptions, progress: Callable[[str], None] = lambda 
             flight.landed = False
             flight.reason = ("the stub world reports a crash: "
                              + (crash[-1].get("detail", "") if crash else "?"))
-    # a carrier that aborted (Hold) moved the pad as no landing plan expects: say so, the
-    # follower's own reason (the pad lost, a late approach) is only the consequence
-    if not flight.landed and carrier_out.get("outcome") == "aborted":
-        flight.reason = (f"{flight.reason} (after the carrier's flight aborted: "
-                         f"{carrier_out.get('reason', '?')})")
+    flight.reason = reason_with_carrier(flight.reason, flight.landed, carrier_out)
     return DryRunResult(flight=flight, carrier=carrier_out, stub=stub.final,
                         preflight=preflight,
                         machine=meter.stop() if meter is not None else None)

@@ -17,6 +17,7 @@ from aaal_flight.harness.dry_run import (
     carrier_flight_config,
     dry_run,
     flight_config,
+    reason_with_carrier,
 )
 from aaal_flight.log.reader import iter_messages
 from aaal_flight.log.replay import replay
@@ -180,3 +181,12 @@ def test_that_the_carrier_flies_in_the_followers_arena_and_its_plan_fits(omega):
     carrier = carrier_flight_config(cfg)
     assert carrier.fence == cfg.safety.fence
     assert validate_trajectory(carrier_config(opts), carrier, opts.timeout_s) == []
+
+
+def test_that_an_unlanded_flight_names_the_carriers_abort_as_its_cause():
+    lost = "abort: pose measurements lost, landing marker not seen"
+    aborted = {"outcome": "aborted", "reason": "geofence conflict at (-1.62, 0.92, 1.01) m"}
+    assert reason_with_carrier(lost, False, aborted) == (
+        f"{lost} (after the carrier's flight aborted: geofence conflict at (-1.62, 0.92, 1.01) m)")
+    assert reason_with_carrier(lost, False, {"outcome": "landed"}) == lost
+    assert reason_with_carrier("landed", True, aborted) == "landed"  # after the touchdown
