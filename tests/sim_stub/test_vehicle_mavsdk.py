@@ -102,28 +102,30 @@ async def test_that_telemetry_streams_arrive_at_their_rates(stub):
             return n
 
         window = 2.0
-        sent0, dropped0 = dict(v.sent), stub.dropped_s
+        before, dropped_before = dict(v.sent), stub.dropped_s
         n_att, n_pos = await asyncio.gather(
             count(tel.subscribe_attitude_quaternion(), window),
             count(tel.subscribe_position_velocity_ned(), window))
 
-        def check(n: int, name: str, rate_hz: float, sent0: int, dropped0: float,
+        def check(n: int, name: str, rate_hz: float, sent_before: int, dropped_before: float,
                   upper: float = 1.2) -> None:
             """Never above the rate (load cannot raise it); what the stub sent arrives; and
             it sent at the rate over the time it ran (a stub starved past its step budget
             drops time, and skips the periods in it rather than burst them)."""
-            sent = v.sent[name] - sent0
-            ran_s = window - (stub.dropped_s - dropped0)
+            sent = v.sent[name] - sent_before
+            ran_s = window - (stub.dropped_s - dropped_before)
             assert n <= upper * rate_hz * window and sent <= upper * rate_hz * window, (n, sent)
             assert n >= 0.9 * sent and sent >= 0.6 * rate_hz * ran_s, (n, sent, ran_s)
 
-        check(n_att, "ATTITUDE_QUATERNION", 50.0, sent0.get("ATTITUDE_QUATERNION", 0), dropped0)
-        check(n_pos, "LOCAL_POSITION_NED", 30.0, sent0.get("LOCAL_POSITION_NED", 0), dropped0)
+        check(n_att, "ATTITUDE_QUATERNION", 50.0, before.get("ATTITUDE_QUATERNION", 0),
+              dropped_before)
+        check(n_pos, "LOCAL_POSITION_NED", 30.0, before.get("LOCAL_POSITION_NED", 0),
+              dropped_before)
         await tel.set_rate_position_velocity_ned(10.0)
         await asyncio.sleep(0.2)  # the rate change has reached the stub
-        sent0, dropped0 = v.sent["LOCAL_POSITION_NED"], stub.dropped_s
+        pos_before, dropped_before = v.sent["LOCAL_POSITION_NED"], stub.dropped_s
         n_slow = await count(tel.subscribe_position_velocity_ned(), window)
-        check(n_slow, "LOCAL_POSITION_NED", 10.0, sent0, dropped0, upper=1.3)
+        check(n_slow, "LOCAL_POSITION_NED", 10.0, pos_before, dropped_before, upper=1.3)
         assert v.rates_hz["LOCAL_POSITION_NED"] == pytest.approx(10.0)
 
 

@@ -94,7 +94,7 @@ async def test_that_the_flown_circle_matches_the_commanded_one(omega, end_by):
         radial, along = circle_errors(traj, t[win], p[win])
         # a stub starved of CPU drops simulated time: the carrier then really lags the
         # setpoints (on the wall clock) by what it dropped, and only the maxima may show it
-        lag_m = omega * 1.0 * world.dropped_s
+        lag_m = omega * traj.radius_m * world.dropped_s
         assert np.sqrt(np.mean(radial ** 2)) <= 0.05 and np.max(np.abs(radial)) <= 0.10 + lag_m
         assert np.sqrt(np.mean(along ** 2)) <= 0.08 and np.max(np.abs(along)) <= 0.15 + lag_m
         assert np.max(np.abs(p[win, 2] - 1.5)) <= 0.05
@@ -113,7 +113,7 @@ async def test_that_the_flown_circle_matches_the_commanded_one(omega, end_by):
         # step to ωR would be 0.6–2 m/s in one 20 ms period)
         t_sp, v_sp = np.array(sent).T
         assert v_sp[0] < 0.05
-        rate = omega * 1.0 / min(RAMP_S, FLIGHT.stop_ramp_s)
+        rate = omega * traj.radius_m / min(RAMP_S, FLIGHT.stop_ramp_s)
         assert np.all(np.abs(np.diff(v_sp)) <= rate * np.diff(t_sp) + 0.01)
 
 

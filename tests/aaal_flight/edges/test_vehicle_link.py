@@ -37,12 +37,12 @@ async def test_that_offboard_attitude_flies_and_a_silent_loop_trips_px4s_failsaf
 
             # streamed until the vehicle has followed (0.8 s on an idle machine), not for a
             # fixed 0.8 s of wall time that a starved stub may have simulated only half of
-            t_end = asyncio.get_running_loop().time() + 5.0
-            for k in range(10_000):
+            clock = asyncio.get_running_loop().time
+            t_end, k = clock() + 5.0, 0
+            while not (k >= 80 and rolled()) and clock() < t_end:
                 link.send_attitude(roll, 0.5)
                 await asyncio.sleep(0.01)
-                if (k >= 80 and rolled()) or asyncio.get_running_loop().time() > t_end:
-                    break
+                k += 1
             got = stub.recorder.attitude_targets[-1].fields["q_enu_flu_wxyz"]
             assert np.allclose(got, roll, atol=1e-6)  # ENU/FLU → NED/FRD → back, exactly
             assert rolled()  # and the vehicle followed it (telemetry, ENU)
