@@ -7,7 +7,8 @@ added to u_a_x while the follower holds synchronization over a pad at rest, at 1
 from 0.4 to 12 rad/s (low enough to see AHC's low-frequency crossover at Ω = 3). SHC's
 internal model and AHC's (frozen) frequency sit at each operating ω. Targets: phase margin
 ≥ 45°, delay margin ≥ 60 ms on the nominal plant. ``--corners`` also measures every corner
-of the plant envelope (aaal_flight/sim/envelope.py) at ω = 1 rad/s.
+of the plant envelope (aaal_flight/sim/envelope.py) at ω = 1 rad/s. ``--axis z`` breaks the
+vertical loop instead (u_a_z: thrust, motors and delays, not the attitude loop).
 Each point is a few seconds of simulated flight; the whole default run takes about a minute
 per compensator here.
 """
@@ -32,13 +33,16 @@ PM_TARGET_DEG = 45.0
 DM_TARGET_S = 0.060
 
 
-def _one(job: tuple[str, tuple[str, ...], str, float]) -> dict[str, object]:
-    corner, overrides, comp, omega = job
+AXES = {"x": 0, "z": 2}
+
+
+def _one(job: tuple[str, tuple[str, ...], str, float, str]) -> dict[str, object]:
+    corner, overrides, comp, omega, axis = job
     scn = scenario_from_table(apply_overrides(read_toml(SCENARIO), list(overrides)),
                               source=f"{SCENARIO} [{corner}]")
-    m = measure_margins(scn, comp, omega)
+    m = measure_margins(scn, comp, omega, axis=AXES[axis])
     pm, dm = m.phase_margin_deg, m.delay_margin_s
-    return {"corner": corner, "compensator": comp, "omega_rad_s": omega,
+    return {"corner": corner, "compensator": comp, "omega_rad_s": omega, "axis": axis,
             **m.to_json(),
             "meets_targets": (pm is not None and dm is not None and pm >= PM_TARGET_DEG
                               and dm >= DM_TARGET_S)}
@@ -51,15 +55,18 @@ def main() -> int:
     ap.add_argument("--compensators", default="po,shc,ahc", help="comma list")
     ap.add_argument("--corners", action="store_true",
                     help="also every corner of the plant envelope, at ω = 1 rad/s")
+    ap.add_argument("--axis", choices=sorted(AXES), default="x",
+                    help="the loop broken at u_a_x (horizontal, default) or u_a_z (vertical)")
     ap.add_argument("--jobs", type=int, default=2, help="worker processes (default 2)")
     ap.add_argument("--json", action="store_true", help="print the rows as JSON")
     args = ap.parse_args()
     comps = args.compensators.split(",")
     omegas = [float(w) for w in args.omegas.split(",")]
-    jobs = [("nominal", (), c, w) for c in comps for w in (omegas if c != "po" else omegas[:1])]
+    jobs = [("nominal", (), c, w, args.axis) for c in comps
+            for w in (omegas if c != "po" else omegas[:1])]
     if args.corners:
         for name, ov in corners(load_scenario(SCENARIO))[1:]:
-            jobs += [(name, ov, c, 1.0) for c in comps]
+            jobs += [(name, ov, c, 1.0, args.axis) for c in comps]
     with cf.ProcessPoolExecutor(args.jobs) as ex:
         rows = list(ex.map(_one, jobs))
     if args.json:
@@ -73,7 +80,7 @@ def main() -> int:
                  f"{wc:>7.2f}{pm:>7.1f}{1000 * dm:>7.0f}")
               + ("  met" if r["meets_targets"] else "  missed"))
     print(f"targets: phase margin ≥ {PM_TARGET_DEG:g}°, delay margin ≥ {1000 * DM_TARGET_S:g} ms "
-          "(loop broken at u_a, measured on the PX4 plant)")
+          f"(loop broken at u_a_{args.axis}, measured on the PX4 plant)")
     return 0
 
 

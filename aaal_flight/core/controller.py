@@ -128,7 +128,8 @@ class Controller:
             # No carrier seen yet: hold level at hover thrust; the supervisor decides the rest.
             return self._hover(t), self._record_without_target(t)
 
-        e_p = follower.p_enu_m - target.p_enu_m
+        # eq. (4) with the follower's position predicted across its estimate's lag
+        e_p = follower.p_enu_m + cfg.state_lag_s * follower.v_enu_m_s - target.p_enu_m
         if self._watching:
             if self._t_watch_start is None:
                 # from the capture time of the newest frame (the simulator's first step sees
@@ -144,7 +145,7 @@ class Controller:
         self.touchdown_deferred = (q_next == LANDED and self.q == APPROACH
                                    and not touchdown_allowed)
         self.q = APPROACH if self.touchdown_deferred else q_next
-        gam, d_gam = gamma_q(self.q, e_p, cfg.position, cfg.logic.r_in_m)
+        gam, d_gam = gamma_q(self.q, e_p, cfg.position, cfg.logic.r_in_m, cfg.logic.h_a_m)
         if (not fresh or self.touchdown_deferred) and self.q == APPROACH:
             # Dead reckoning: keep tracking the estimate in the plane, but stop descending onto
             # a pad nobody has seen lately; and likewise while the touchdown is deferred.

@@ -12,14 +12,20 @@ Planar part (both modes), with ρ = ‖e_p⊥‖ and the norm saturation σ_V(x)
 Vertical part::
 
     q = 0:  γ_3 = σ_{W_0}(k_z (e_p3 − h_sync))                     hold h_sync above the pad
-    q = 1:  γ_3 = s(ρ, e_p3) · σ_{W_1}(k_z (e_p3 + h_aim))         descend inside the funnel
+    q = 1:  γ_3 = s · max(σ_{W_1}(k_z (e_p3 + h_aim)), 0) + (1 − s) · c    descend inside the funnel
             s = clip(2 (1 − ρ / r_f(e_p3)), 0, 1)
             r_f = r_touch + (r_in − r_touch) · clip(e_p3 / h_funnel, 0, 1)
+            c = σ_{W_1}(k_climb (e_p3 − h_a)) for 0 ≤ e_p3 < h_a, else 0      climb back to h_a
 
 ``h_aim`` puts the aim point below the pad so the closing speed at touchdown is
-min(W_1, k_z (h_a + h_aim)) instead of decaying to zero; ``s`` stops the descent (never climbs)
-when the planar error leaves the funnel, whose radius shrinks to ``r_touch`` at the pad. The
-Jacobian ``D = ∂γ/∂e_p`` (for the term ``D_ep γ_q (e_v − γ_q)`` of eq. 18) is analytic.
+min(W_1, k_z (h_a + h_aim)) instead of decaying to zero; ``s`` stops the descent when the
+planar error leaves the funnel, whose radius shrinks to ``r_touch`` at the pad. Above h_a it
+only stops; below h_a, where the logic commits the touchdown (within its touchdown radius,
+:mod:`aaal_flight.core.hybrid_logic`), ``c`` lifts a follower that sank there off centre back
+toward h_a while it recentres: without it a vehicle heavier than the controller believes
+(+25 % mass, SHC at 1 rad/s) kept sinking 0.16 m/s onto the pad 0.13 m off, the touchdown
+never committed. The Jacobian ``D = ∂γ/∂e_p`` (for the term ``D_ep γ_q (e_v − γ_q)`` of
+eq. 18) is analytic.
 """
 
 from __future__ import annotations
@@ -42,8 +48,15 @@ class PositionLayerConfig:
     w_descent_max_m_s: float = field(default=0.4, metadata=bounds(0.05, 3.0))
     h_sync_m: float = field(default=0.8, metadata=bounds(0.2, 10.0))
     h_aim_m: float = field(default=0.3, metadata=bounds(0.0, 2.0))
-    r_touch_m: float = field(default=0.12, metadata=positive())
+    r_touch_m: float = field(default=0.08, metadata=positive())
     h_funnel_m: float = field(default=0.8, metadata=positive())
+    k_climb_per_s: float = field(default=4.0, metadata=positive())  # c: back up to h_a
+
+
+def funnel_radius_m(cfg: PositionLayerConfig, e_p3_m: float, r_in_m: float) -> float:
+    """r_f(e_p3): the planar error beyond which the approach stops descending."""
+    frac = min(max(e_p3_m / cfg.h_funnel_m, 0.0), 1.0)
+    return cfg.r_touch_m + (r_in_m - cfg.r_touch_m) * frac
 
 
 def _sat_norm2(x: float, y: float, k: float, v_max: float) -> tuple[float, float, np.ndarray]:
@@ -67,9 +80,10 @@ def _sat1(x: float, k: float, w_max: float) -> tuple[float, float]:
     return v, k
 
 
-def gamma_q(q: int, e_p: np.ndarray, cfg: PositionLayerConfig, r_in_m: float
+def gamma_q(q: int, e_p: np.ndarray, cfg: PositionLayerConfig, r_in_m: float, h_a_m: float
             ) -> tuple[np.ndarray, np.ndarray]:
-    """γ_q(e_p) (m/s, ENU) and its Jacobian D_ep γ_q (1/s). ``q = 2`` is treated as ``q = 1``."""
+    """γ_q(e_p) (m/s, ENU) and its Jacobian D_ep γ_q (1/s), with the logic's r_in and h_a.
+    ``q = 2`` is treated as ``q = 1``."""
     ex, ey, ez = float(e_p[0]), float(e_p[1]), float(e_p[2])
     v_max = cfg.v_sync_max_m_s if q == 0 else cfg.v_approach_max_m_s
     gx, gy, jh = _sat_norm2(ex, ey, cfg.k_h_per_s, v_max)
@@ -97,9 +111,12 @@ def gamma_q(q: int, e_p: np.ndarray, cfg: PositionLayerConfig, r_in_m: float
     w, dw = _sat1(ez + cfg.h_aim_m, cfg.k_z_per_s, cfg.w_descent_max_m_s)
     if w < 0.0:  # below the aim point: approach never climbs (into the pad from under it)
         w, dw = 0.0, 0.0
-    gz = s * w
+    c, dc = 0.0, 0.0  # below h_a and off the funnel: back up toward h_a
+    if 0.0 <= ez < h_a_m:
+        c, dc = _sat1(ez - h_a_m, cfg.k_climb_per_s, cfg.w_descent_max_m_s)
+    gz = s * w + (1.0 - s) * c
     if rho > 1e-12 and ds_drho != 0.0:
-        jac[2, 0] = ds_drho * (ex / rho) * w
-        jac[2, 1] = ds_drho * (ey / rho) * w
-    jac[2, 2] = ds_dz * w + s * dw
+        jac[2, 0] = ds_drho * (ex / rho) * (w - c)
+        jac[2, 1] = ds_drho * (ey / rho) * (w - c)
+    jac[2, 2] = ds_dz * (w - c) + s * dw + (1.0 - s) * dc
     return np.array([gx, gy, gz]), jac

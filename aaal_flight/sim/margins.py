@@ -46,8 +46,10 @@ def operating_point(scn: ScenarioConfig, compensator: str, omega_rad_s: float
         ctl, compensator=comp, estimator=est))
 
 
-def loop_at(scn: ScenarioConfig, w_rad_s: float, amp_m_s2: float = 0.3) -> complex:
-    """L(jω) at ``w_rad_s`` broken at u_a_x, in closed loop on ``scn``'s follower."""
+def loop_at(scn: ScenarioConfig, w_rad_s: float, amp_m_s2: float = 0.3, axis: int = 0
+            ) -> complex:
+    """L(jω) at ``w_rad_s`` broken at u_a's component ``axis`` (0 east, 2 up), in closed loop
+    on ``scn``'s follower."""
     cfg = scn.controller
     prm = scn.follower
     h0 = cfg.position.h_sync_m
@@ -79,8 +81,9 @@ def loop_at(scn: ScenarioConfig, w_rad_s: float, amp_m_s2: float = 0.3) -> compl
             fs = FollowerState(t, *est.read(t))
             _, rec = ctl.step(fs, approach_allowed=False)
             d = amp_m_s2 * math.sin(w_rad_s * t)
-            c = float(rec.u_a[0])
-            u = rec.u_a + np.array([d, 0.0, 0.0])
+            c = float(rec.u_a[axis])
+            u = rec.u_a.copy()
+            u[axis] += d
             q_cmd, _, thrust = plan_attitude(u, 0.0, cfg.vehicle)
             if t >= settle:
                 ph = complex(math.cos(w_rad_s * t), -math.sin(w_rad_s * t))
@@ -129,7 +132,7 @@ def margins(freqs: list[float], loop: list[complex]) -> Margins:
 
 
 def measure_margins(scn: ScenarioConfig, compensator: str, omega_rad_s: float,
-                    freqs: list[float] | None = None) -> Margins:
+                    freqs: list[float] | None = None, axis: int = 0) -> Margins:
     op = operating_point(scn, compensator, omega_rad_s)
     fs = freqs or list(np.geomspace(0.4, 12.0, 16))
-    return margins(fs, [loop_at(op, w) for w in fs])
+    return margins(fs, [loop_at(op, w, axis=axis) for w in fs])

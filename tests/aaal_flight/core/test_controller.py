@@ -105,8 +105,22 @@ def test_that_inconsistent_radii_are_refused_at_load():
     with pytest.raises(ConfigError, match=r"r_touch_m \(0\.375\) must be below logic r_in"):
         build(ControllerConfig, table, source="s.toml", prefix="controller")
     table["position"]["r_touch_m"] = 0.25
+    table["logic"]["touchdown_radius_m"] = 0.3  # the funnel at h_a: 0.273 m
     assert build(ControllerConfig, table, source="s.toml", prefix="controller").logic.r_in_m \
         == 0.375
+
+
+def test_that_a_funnel_wider_than_the_touchdown_radius_at_h_a_is_refused():
+    # r_touch 0.125: the funnel at h_a = 0.15 m is 0.125 + (0.25 − 0.125)·0.15/0.8 = 0.148 m,
+    # wider than the 0.12 m touchdown radius: a follower 0.13 m off would sink onto the pad
+    # in q = 1, the touchdown never committed
+    table = {"position": {"r_touch_m": 0.125}}
+    with pytest.raises(ConfigError, match=r"funnel's radius at h_a \(0\.148 m.*"
+                                          r"touchdown_radius_m \(0\.12\)"):
+        build(ControllerConfig, table, source="s.toml", prefix="controller")
+    table["logic"] = {"touchdown_radius_m": 0.15}
+    assert build(ControllerConfig, table, source="s.toml",
+                 prefix="controller").logic.touchdown_radius_m == 0.15
 
 
 def test_that_a_stale_carrier_estimate_stops_the_descent_and_the_landing():
@@ -244,7 +258,8 @@ def _watching(aim: str, estimator: str, omega_min_rad_s: float = 0.3):
     # the watch step's command and record: as the synchronization's, for the watch law
     t = 0.01 * 299
     assert cmd.t_s == t and rec.t_s == t and cmd.landed is False and rec.q == 0
-    assert np.allclose(rec.e_p, p_f - rec.target.p_enu_m)
+    # e_p is eq. (4) on the follower's position predicted across its state's lag
+    assert np.allclose(rec.e_p, p_f + cfg.state_lag_s * v_f - rec.target.p_enu_m)
     assert np.allclose(rec.e_v, v_f - rec.u_v)
     assert np.allclose(rec.gamma_q, rec.target.v_enu_m_s - rec.u_v)
     assert rec.meas_age_s == pytest.approx(0.0) and rec.a_d_hat.tolist() == [0.0] * 3
@@ -290,8 +305,9 @@ def _law_step(ctl, t, p_f, v_f, q_f=(1.0, 0.0, 0.0, 0.0), **kw):
     cmd, rec = ctl.step(FollowerState(t, np.asarray(p_f, float), np.asarray(v_f, float),
                                       np.asarray(q_f, float)), **kw)
     cfg, tg = ctl.cfg, rec.target
-    e_p = np.asarray(p_f, float) - tg.p_enu_m
-    gam, d_gam = gamma_q(rec.q, e_p, cfg.position, cfg.logic.r_in_m)
+    # eq. (4), the follower's position predicted across its state's lag (state_lag_s)
+    e_p = np.asarray(p_f, float) + cfg.state_lag_s * np.asarray(v_f, float) - tg.p_enu_m
+    gam, d_gam = gamma_q(rec.q, e_p, cfg.position, cfg.logic.r_in_m, cfg.logic.h_a_m)
     fresh = rec.meas_age_s <= cfg.logic.max_meas_age_s
     if rec.q == 1 and (not fresh or ctl.touchdown_deferred):
         gam[2], d_gam[2, :] = 0.0, 0.0  # dead reckoning or a deferred touchdown: no descent
@@ -425,3 +441,16 @@ def test_that_every_refused_measurement_is_counted():
     for k in range(3):
         assert not ctl.measure(TargetMeasurement(float(k), np.array([math.nan, 0.0, 0.0])))
     assert ctl.rejected_measurements == 3
+
+
+def test_that_the_follower_position_is_predicted_across_its_state_lag():
+    # follower and pad together at 2 m/s; the follower's state (EKF2 + telemetry) is its truth
+    # of 15 ms ago, 3 cm behind: predicted across the lag, the error is the true one, zero in
+    # the plane; taken as it came, the planar loop would centre the lagged position and the
+    # true one would ride 3 cm ahead of the pad
+    ctl = _over_the_pad()
+    assert ctl.cfg.state_lag_s == 0.015
+    ctl.measure(TargetMeasurement(1.0, np.array([2.0, 0.0, 0.0]), np.array([2.0, 0.0, 0.0])))
+    _, rec = ctl.step(FollowerState(1.0, np.array([1.97, 0.0, 0.5]), np.array([2.0, 0.0, 0.0]),
+                                    np.array([1.0, 0.0, 0.0, 0.0])))
+    assert rec.e_p == pytest.approx([0.0, 0.0, 0.5], abs=1e-12)

@@ -14,9 +14,10 @@ CFG = LogicConfig(r_m_m=0.3, delta_m=0.1, h_a_m=0.15)  # r_in 0.25, r_out 0.35
     (SYNC, [0.3, 0.0, 1.0], SYNC),          # in the band: no switch
     (APPROACH, [0.3, 0.0, 1.0], APPROACH),  # in the band: no switch back
     (APPROACH, [0.36, 0.0, 1.0], SYNC),     # beyond r_out
-    (APPROACH, [0.1, 0.0, 0.14], LANDED),   # touchdown inside r_m
+    (APPROACH, [0.1, 0.0, 0.14], LANDED),   # touchdown inside the touchdown radius
     (APPROACH, [0.1, 0.0, 0.16], APPROACH), # not yet
     (APPROACH, [0.0, 0.32, 0.10], APPROACH),  # low but outside r_m: no landing
+    (APPROACH, [0.0, 0.19, 0.10], APPROACH),  # inside r_m, off the pad: recentre first
     (SYNC, [0.0, 0.0, 0.10], SYNC),         # below h_a: no approach (C_1), never a landing
     (LANDED, [5.0, 5.0, 5.0], LANDED),      # landed is final
 ])
@@ -72,7 +73,8 @@ def test_that_a_follower_under_the_pad_never_approaches_or_lands():
 
 
 # every bound a binary fraction, so that a planar error or a gap can sit on it exactly
-EXACT = LogicConfig(r_m_m=0.5, delta_m=0.25, h_a_m=0.25, below_tolerance_m=0.125)
+EXACT = LogicConfig(r_m_m=0.5, delta_m=0.25, h_a_m=0.25, below_tolerance_m=0.125,
+                    touchdown_radius_m=0.25)
 
 
 @pytest.mark.parametrize("q, e_p, expected", [
@@ -80,10 +82,16 @@ EXACT = LogicConfig(r_m_m=0.5, delta_m=0.25, h_a_m=0.25, below_tolerance_m=0.125
     (APPROACH, [0.625, 0.0, 1.0], SYNC),      # ρ = r_out: drifted off
     (APPROACH, [0.0, 0.0, -0.125], LANDED),   # at the below-tolerance: still on the pad
     (APPROACH, [0.0, 0.0, 0.25], APPROACH),   # e_p3 = h_a: not yet touching (e_p3 < h_a)
-    (APPROACH, [0.5, 0.0, 0.125], LANDED),    # ρ = r_m counts as over the pad
+    (APPROACH, [0.25, 0.0, 0.125], LANDED),   # ρ = r_d counts as over the pad
+    (APPROACH, [0.375, 0.0, 0.125], APPROACH),  # within r_m but beyond r_d: not yet
 ])
 def test_that_the_sets_are_closed_or_open_as_the_docstring_says(q, e_p, expected):
     assert next_mode(q, np.array(e_p), EXACT) == expected
+
+
+def test_that_a_touchdown_radius_beyond_r_m_is_refused():
+    with pytest.raises(ValueError, match=r"touchdown_radius_m \(0\.4\) must be at most r_m_m"):
+        LogicConfig(r_m_m=0.3, touchdown_radius_m=0.4)
 
 
 def test_that_a_hysteresis_of_twice_the_radius_is_refused_with_the_bound():

@@ -43,16 +43,11 @@ def test_that_the_worst_corner_is_the_lowest_and_nothing_landed_is_lowest_of_all
     assert j["envelope_worst_corner"] == "c" and j["envelope_worst_omega_rad_s"] == 1.0
 
 
-# Known misses on the shipped gains (docs/control.md §10): at 1.0 rad/s a vehicle 15 % weaker
-# than the controller believes, and the combined corner, leave SHC's harmonic model
-# unconverged when the funnel lets it down (planar error over 0.15 m at q = 2). Since
-# the margin design (lead 0.25/0.04 s, PO Γ 3.5 L 1 horizontally, AHC's direct term 0.3) SHC
-# at +25 % mass and PO and AHC at the combined corner land. Strict: a fix makes these fail
-# until the mark goes.
-KNOWN_MISSES = {("hover_+15%", "shc", 1.0), ("combined", "shc", 1.0)}
-CASES = [pytest.param(name, overrides, comp, omega, id=f"{name}-{comp}-{omega}",
-                      marks=[pytest.mark.xfail(strict=True, reason="known miss (issue 17)")]
-                      if (name, comp, omega) in KNOWN_MISSES else [])
+# Every case lands. The last misses (SHC at 1.0 rad/s on a vehicle 15 % weaker than the
+# controller believes, and on the combined corner) reached h_a 0.15–0.3 m off centre and
+# committed the thesis' touchdown there (C_2 at r_m); the touchdown radius and the climb back
+# to h_a (aaal_flight/core/hybrid_logic.py, position_layer.py) recentre them first.
+CASES = [pytest.param(name, overrides, comp, omega, id=f"{name}-{comp}-{omega}")
          for name, overrides in CORNERS for comp in ("po", "shc", "ahc") for omega in (0.6, 1.0)]
 
 

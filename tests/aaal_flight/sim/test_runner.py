@@ -36,11 +36,12 @@ PERFECT_EKF = ["follower.link.ekf_lag_s=0.0", "follower.link.ekf_noise_p_m=0.0",
 
 
 def test_that_a_landing_with_ideal_sensing_succeeds():
-    res = run_landing(load_scenario(QUICK, PERFECT_EKF), record=True)
+    res = run_landing(load_scenario(QUICK, [*PERFECT_EKF, "controller.state_lag_s=0.0"]),
+                      record=True)
     assert_landed(res)
     tr = res.trace.arrays()
-    # the logic went through approach to landed, and with a perfect EKF the true error is
-    # the controller's
+    # the logic went through approach to landed, and with a perfect EKF (the controller told
+    # so: no lag to predict across) the true error is the controller's
     assert tr["q"][0] == 0 and tr["q"][-1] == 2 and 1 in tr["q"]
     np.testing.assert_allclose(tr["e_p_true"][-1], tr["e_p_est"][-1], atol=1e-9)
 
