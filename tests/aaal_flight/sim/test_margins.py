@@ -35,3 +35,12 @@ def test_that_the_smallest_margin_over_the_crossovers_counts():
     assert m.phase_margin_deg == pytest.approx(35.0)
     assert m.crossover_rad_s == pytest.approx(np.sqrt(32.0))
     assert m.delay_margin_s == pytest.approx(np.radians(35.0) / np.sqrt(32.0))
+
+
+@pytest.mark.parametrize(("comp", "omega"), [("po", 1.0), ("shc", 1.0)])
+def test_that_the_vertical_loop_is_measured_apart_and_keeps_its_margin(comp, omega):
+    # broken at u_a_z the loop has no attitude loop in it: a crossover of 4.4–4.6 rad/s
+    # (bench/margins.py --axis z), not the horizontal 6–6.3
+    m = measure_margins(BASE, comp, omega, freqs=list(np.geomspace(2.5, 8.0, 6)), axis=2)
+    assert m.crossover_rad_s is not None and 3.5 < m.crossover_rad_s < 5.5, m.to_json()
+    assert m.phase_margin_deg >= 45.0 and m.delay_margin_s >= 0.060, m.to_json()
