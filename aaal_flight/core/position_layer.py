@@ -95,12 +95,8 @@ def gamma_q(q: int, e_p: np.ndarray, cfg: PositionLayerConfig, r_in_m: float, h_
         return np.array([gx, gy, gz]), jac
 
     rho = math.hypot(ex, ey)
-    frac = ez / cfg.h_funnel_m
-    if 0.0 < frac < 1.0:
-        r_f, dr_f = cfg.r_touch_m + (r_in_m - cfg.r_touch_m) * frac, \
-            (r_in_m - cfg.r_touch_m) / cfg.h_funnel_m
-    else:
-        r_f, dr_f = (r_in_m if frac >= 1.0 else cfg.r_touch_m), 0.0
+    r_f = funnel_radius_m(cfg, ez, r_in_m)
+    dr_f = (r_in_m - cfg.r_touch_m) / cfg.h_funnel_m if 0.0 < ez < cfg.h_funnel_m else 0.0
     s_raw = 2.0 * (1.0 - rho / r_f)
     if s_raw >= 1.0:
         s, ds_drho, ds_dz = 1.0, 0.0, 0.0

@@ -92,6 +92,8 @@ def test_that_the_sets_are_closed_or_open_as_the_docstring_says(q, e_p, expected
 def test_that_a_touchdown_radius_beyond_r_m_is_refused():
     with pytest.raises(ValueError, match=r"touchdown_radius_m \(0\.4\) must be at most r_m_m"):
         LogicConfig(r_m_m=0.3, touchdown_radius_m=0.4)
+    # at most: r_d = r_m (the thesis' C_2) is allowed
+    assert LogicConfig(r_m_m=0.25, touchdown_radius_m=0.25).touchdown_radius_m == 0.25
 
 
 def test_that_a_hysteresis_of_twice_the_radius_is_refused_with_the_bound():

@@ -4,7 +4,7 @@ import numpy as np
 from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
-from aaal_flight.core.position_layer import PositionLayerConfig, gamma_q
+from aaal_flight.core.position_layer import PositionLayerConfig, funnel_radius_m, gamma_q
 from tests.conftest import examples
 
 CFG = PositionLayerConfig()
@@ -68,6 +68,15 @@ def test_that_the_jacobian_is_right_inside_the_funnel(rho, ang, z):
     assume(all(np.allclose(num, _num_jac(1, e + 1e-4 * d), atol=0.05)
                for d in (np.ones(3), -np.ones(3), np.array([1.0, -1.0, 0.5]))))
     assert np.allclose(gamma_q(1, e, CFG, R_IN, H_A)[1], num, atol=1e-4)
+
+
+def test_that_the_funnel_shrinks_from_r_in_to_r_touch_and_is_clipped_outside():
+    # r_touch 0.08, r_in 0.25, h_funnel 0.8: linear in between, constant beyond both ends
+    assert funnel_radius_m(CFG, 0.4, R_IN) == CFG.r_touch_m + (R_IN - CFG.r_touch_m) * 0.5
+    assert funnel_radius_m(CFG, 0.0, R_IN) == CFG.r_touch_m
+    assert funnel_radius_m(CFG, -0.3, R_IN) == CFG.r_touch_m
+    assert funnel_radius_m(CFG, CFG.h_funnel_m, R_IN) == R_IN
+    assert funnel_radius_m(CFG, 2.5, R_IN) == R_IN
 
 
 def test_that_the_approach_never_climbs_into_the_pad_from_below():
