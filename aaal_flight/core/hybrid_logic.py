@@ -48,7 +48,8 @@ class LogicConfig:
     future_tolerance_s: float = field(default=0.05, metadata=positive())
     # how far below the pad's top the follower may be and still count as touching (m)
     below_tolerance_m: float = field(default=0.05, metadata=positive())
-    # the planar error within which a touchdown is committed (m): the pad's usable radius
+    # the estimated planar error within which a touchdown is committed (m): the pad's usable
+    # radius (0.15 m) less the estimate's own error (a few cm at 2–3 m/s)
     touchdown_radius_m: float = field(default=0.12, metadata=positive())
 
     def __post_init__(self) -> None:
