@@ -4,7 +4,8 @@ Pure and deterministic: no clock, no I/O; the time is the follower state's ``t_s
 object flies, dry-runs and sweeps. Per step (docs/control.md):
 
 1. carrier estimate at now (estimator chosen by config; measurements fed by :meth:`measure`);
-2. e_p = x_f − x_t (eq. 4), logic state q (eqs. 10–12), γ_q(e_p) and its Jacobian;
+2. e_p = x_f − x_t (eq. 4; x_f predicted across the follower state's lag, ``state_lag_s``),
+   logic state q (eqs. 10–12), γ_q(e_p) and its Jacobian;
 3. u_v = v_t − γ_q(e_p), e_v = v_f − u_v (eq. 6);
 4. the compensator advances over the last interval and gives â_d (PO eqs. 16–19, SHC 29–30,
    AHC 31–32);

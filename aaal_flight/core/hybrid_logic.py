@@ -15,7 +15,8 @@ touchdown is committed only within r_d = 0.12 m: the pad's usable radius is 0.15
 benchmark's ``PLANAR_ERROR_MAX_M``, the supervisor's ``touchdown_offset_max_m``), and ρ is
 the *estimated* error, which trails the true one by up to a few centimetres at 2–3 m/s (the
 follower's EKF lag). Between r_d and r_out below h_a the logic stays in q = 1, whose funnel
-(``position_layer``) holds the height until the follower is recentred: with C_2 at r_m, a
+(``position_layer``) stops the descent and lifts the follower back toward h_a until it is
+recentred: with C_2 at r_m, a
 follower that reached h_a 0.15–0.3 m off the centre committed a touchdown off the pad
 (docs/design-notes.md, "The touchdown radius").
 
